@@ -1,0 +1,123 @@
+"""Benchmark of the Rerun sink: bulk file logging and the per-frame live cost.
+
+Run: ``python benchmarks/bench_rerun.py [--quick]``. Prints wall time, file size and
+per-frame cost against the quality bars of the Rerun issue:
+
+- 1000 drones, 10 s at 30 fps, to a file: <= 15 s, file <= 200 MB;
+- 50 drones, 5 min at 30 fps, to a file: <= 30 s;
+- live logging (per-frame ``rr.log``): cost per frame, to compare with tracking time
+  (must not slow tracking by more than 20 %).
+
+The frames are synthetic (numpy only): drones on smooth random flights, two cameras with
+noisy detections of each drone, lifecycle events, covariances.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from geometry.builders import look_at_camera  # noqa: E402
+from geometry.rig import Rig  # noqa: E402
+from swarmtrack.rerun_sink import RerunSink  # noqa: E402
+from tracker.types import CameraDetections, FrameDetections, FrameResult, TrackEvent, TrackStatus  # noqa: E402
+
+
+def demo_rig(*, fps: float = 30.0) -> Rig:
+    """Two cameras 20 m apart on the ground looking at a point 150 m away, 60 m up."""
+    target = (0.0, 150.0, 60.0)
+    kw = dict(focal_px=1400.0, width=1920, height=1080, fps=fps)
+    return Rig((look_at_camera("left", (-10.0, 0.0, 1.5), target, **kw), look_at_camera("right", (10.0, 0.0, 1.5), target, **kw)))
+
+
+def synthetic_frames(
+    rig: Rig, *, n_drones: int, n_frames: int, fps: float, rng: np.random.Generator
+) -> Iterator[tuple[FrameDetections, FrameResult]]:
+    """Frames of a fake tracker: drone ``i`` is track ``i + 1``; tentative for the first
+    5 frames of its life, then confirmed, coasting 10 % of the time; staggered births."""
+    center = np.array([0.0, 150.0, 60.0])
+    phase = rng.uniform(0, 2 * np.pi, (n_drones, 3))
+    amp = rng.uniform(5.0, 40.0, (n_drones, 3))
+    omega = rng.uniform(0.05, 0.4, (n_drones, 3))
+    birth = rng.integers(0, max(1, n_frames // 10), n_drones)
+    base_cov = np.diag([0.3, 0.6, 0.3, 1.0, 1.0, 1.0])
+    ids = np.arange(1, n_drones + 1, dtype=np.int64)
+    for f in range(n_frames):
+        t = f / fps
+        alive = birth <= f
+        pos = center + amp * np.sin(omega * t + phase)
+        vel = amp * omega * np.cos(omega * t + phase)
+        m = int(alive.sum())
+        age = f - birth[alive]
+        coast = rng.random(m) < 0.1
+        status = np.where(age < 5, TrackStatus.TENTATIVE, np.where(coast, TrackStatus.COASTING, TrackStatus.CONFIRMED)).astype(np.int8)
+        states = np.hstack([pos[alive], vel[alive]])
+        cov = np.broadcast_to(base_cov, (m, 6, 6)) * rng.uniform(0.5, 2.0, (m, 1, 1))
+        events = tuple(TrackEvent(t, f, int(i), "born") for i in ids[alive][age == 0]) + tuple(
+            TrackEvent(t, f, int(i), "confirmed") for i in ids[alive][age == 5]
+        )
+        views, assignments = {}, {}
+        for cam in rig.cameras:
+            px = cam.project(states[:, :3]) + rng.normal(0, 0.7, (m, 2))
+            views[cam.name] = CameraDetections(px, np.full((m, 2), 12.0), rng.uniform(0.3, 1.0, m))
+            assignments[cam.name] = np.where(status == TrackStatus.TENTATIVE, -1, ids[alive])
+        nis = np.where(coast, np.nan, rng.chisquare(4, m))
+        yield FrameDetections(f, t, views), FrameResult(
+            f, t, ids[alive], status, states, np.ascontiguousarray(cov), age / fps, np.where(coast, 1 / fps, 0.0),
+            nis, np.where(coast, 0, 4), np.full(m, 3), assignments, states[:, :3] + rng.normal(0, 0.2, (m, 3)), events,
+        )
+
+
+def bench_file(rig: Rig, n_drones: int, seconds: float, fps: float, out: Path) -> tuple[float, float, float]:
+    """Returns (sink seconds, generation seconds, file MB)."""
+    frames = list(synthetic_frames(rig, n_drones=n_drones, n_frames=int(seconds * fps), fps=fps, rng=np.random.default_rng(0)))
+    t0 = time.perf_counter()
+    sink = RerunSink(rig, mode="file", path=out)
+    for det, res in frames:
+        sink.log_frame(det, res)
+    sink.close()
+    return time.perf_counter() - t0, 0.0, out.stat().st_size / 1e6
+
+
+def bench_live(rig: Rig, n_drones: int, n_frames: int, fps: float, out: Path) -> float:
+    """Mean seconds per ``log_frame`` with the live strategy (streaming to a file sink)."""
+    frames = list(synthetic_frames(rig, n_drones=n_drones, n_frames=n_frames, fps=fps, rng=np.random.default_rng(1)))
+    sink = RerunSink(rig, mode="file", path=out, live=True)
+    t0 = time.perf_counter()
+    for det, res in frames:
+        sink.log_frame(det, res)
+    per_frame = (time.perf_counter() - t0) / n_frames
+    sink.close()
+    return per_frame
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smaller runs (smoke test)")
+    args = parser.parse_args()
+    fps = 30.0
+    rig = demo_rig(fps=fps)
+    scale = 0.1 if args.quick else 1.0
+    with tempfile.TemporaryDirectory() as tmp:
+        tmpdir = Path(tmp)
+        for n, secs, bar_s, bar_mb in ((1000, 10.0, 15.0, 200.0), (50, 300.0, 30.0, None)):
+            secs *= scale
+            wall, _, mb = bench_file(rig, n, secs, fps, tmpdir / f"b{n}.rrd")
+            ok = wall <= bar_s and (bar_mb is None or mb <= bar_mb)
+            mb_bar = f" (bar {bar_mb:.0f} MB)" if bar_mb else ""
+            print(f"file  {n:5d} drones x {secs:6.1f} s @ {fps:.0f} fps: {wall:6.2f} s (bar {bar_s:.0f} s), {mb:7.1f} MB{mb_bar}  {'PASS' if ok else 'FAIL'}")
+        for n in (50, 200, 1000):
+            per = bench_live(rig, n, 90, fps, tmpdir / f"live{n}.rrd")
+            print(f"live  {n:5d} drones: {per * 1e3:6.2f} ms per frame ({100 * per * fps:5.1f} % of a 1/{fps:.0f} s frame budget)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""2D drone detectors (stands alone: imports nothing else of swarmtrack)."""

@@ -1,0 +1,234 @@
+"""A rig of calibrated cameras, and the ``rig.json`` file format in and out.
+
+The file format is specified in ``shared/spec/formats.md``: one JSON object with a
+``cameras`` list; each camera has ``name``, ``width``, ``height``, ``K`` (3x3), ``R``
+(3x3), ``t`` (3) and optionally ``dist`` (empty, or 4/5/8/12/14 numbers) and ``fps``.
+Unknown keys are allowed and ignored. Every error is one ``InputError`` line naming the
+file, the camera (index and name) and the field, e.g.
+``rig.json: cameras[1] (right): K: singular matrix (det=0)``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+
+from geometry.camera import Camera
+from geometry.errors import InputError
+
+_REQUIRED = ("width", "height", "K", "R", "t")
+
+
+@dataclass(frozen=True)
+class Rig:
+    """An ordered set of uniquely named cameras.
+
+    Parameters
+    ----------
+    cameras : tuple of Camera
+        At least one camera; names must be unique. The order is the view order used
+        by the tracker (view index ``v`` is ``cameras[v]``).
+    """
+
+    cameras: tuple[Camera, ...]
+
+    def __post_init__(self) -> None:
+        cams = tuple(self.cameras)
+        if not cams:
+            raise InputError("cameras: a rig needs at least one camera")
+        for i, cam in enumerate(cams):
+            if not isinstance(cam, Camera):
+                raise InputError(f"cameras[{i}]: expected a Camera, got {type(cam).__name__}")
+        names = [c.name for c in cams]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise InputError(f"cameras: duplicate camera names {dup}")
+        object.__setattr__(self, "cameras", cams)
+        object.__setattr__(self, "_index", {n: i for i, n in enumerate(names)})
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Camera names in view order."""
+        return tuple(c.name for c in self.cameras)
+
+    def index(self, name: str) -> int:
+        """View index of camera ``name``; ``InputError`` if the rig has no such camera."""
+        try:
+            return self._index[name]  # type: ignore[attr-defined, no-any-return]
+        except KeyError:
+            raise InputError(f"unknown camera {name!r}; the rig has {list(self.names)}") from None
+
+    def camera(self, name: str) -> Camera:
+        """The camera called ``name``; ``InputError`` if the rig has no such camera."""
+        return self.cameras[self.index(name)]
+
+    def __len__(self) -> int:
+        return len(self.cameras)
+
+    def __iter__(self) -> Iterator[Camera]:
+        return iter(self.cameras)
+
+    def __getitem__(self, view: int) -> Camera:
+        return self.cameras[view]
+
+
+# --------------------------------------------------------------------------- parsing
+def _array(value: Any, field: str, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{field}: expected {_shape_words(shape)} of numbers, got {value!r}") from None
+    if arr.shape != shape:
+        raise InputError(f"{field}: must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{field}: must be finite, got {arr.tolist()}")
+    return arr
+
+
+def _shape_words(shape: tuple[int, ...]) -> str:
+    return "a " + "x".join(str(s) for s in shape) + " array" if len(shape) > 1 else f"a list of {shape[0]}"
+
+
+def _dist(value: Any) -> np.ndarray:
+    if value is None:
+        return np.zeros(0)
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"dist: expected a list of numbers, got {value!r}") from None
+    if arr.ndim != 1:
+        raise InputError(f"dist: must be a flat list, got shape {arr.shape}")
+    return arr
+
+
+def _camera_from_dict(entry: Any, where: str) -> Camera:
+    if not isinstance(entry, Mapping):
+        raise InputError(f"{where}: expected a JSON object, got {type(entry).__name__}")
+    name = entry.get("name")
+    if not isinstance(name, str) or not name:
+        raise InputError(f"{where}: name: " + ("missing required field" if name is None else f"must be a non-empty string, got {name!r}"))
+    where = f"{where} ({name})"
+    try:
+        for key in _REQUIRED:
+            if key not in entry:
+                raise InputError(f"{key}: missing required field")
+        for key in ("width", "height"):
+            if isinstance(entry[key], bool) or not isinstance(entry[key], (int, float)):
+                raise InputError(f"{key}: must be a positive integer, got {entry[key]!r}")
+        fps = entry.get("fps")
+        if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps)):
+            raise InputError(f"fps: must be a positive number or null, got {fps!r}")
+        return Camera(
+            name=name,
+            width=entry["width"],
+            height=entry["height"],
+            K=_array(entry["K"], "K", (3, 3)),
+            dist=_dist(entry.get("dist")),
+            R=_array(entry["R"], "R", (3, 3)),
+            t=_array(entry["t"], "t", (3,)),
+            fps=fps,
+        )
+    except InputError as err:
+        raise InputError(f"{where}: {err}") from err
+
+
+def rig_from_dict(data: Any, *, source: str = "rig") -> Rig:
+    """Build a :class:`Rig` from the parsed JSON of a rig file.
+
+    Parameters
+    ----------
+    data : the decoded JSON value (should be an object with a ``cameras`` list).
+    source : str
+        Name used as the head of error messages (usually the file path).
+
+    Raises
+    ------
+    InputError
+        One line ``"<source>: cameras[i] (name): field: problem"``.
+    """
+    if not isinstance(data, Mapping):
+        raise InputError(f"{source}: expected a JSON object at the top level, got {type(data).__name__}")
+    cams = data.get("cameras")
+    if cams is None:
+        raise InputError(f"{source}: cameras: missing required field")
+    if not isinstance(cams, list):
+        raise InputError(f"{source}: cameras: expected a list, got {type(cams).__name__}")
+    if not cams:
+        raise InputError(f"{source}: cameras: no cameras (the list is empty)")
+    cameras = tuple(_camera_from_dict(entry, f"{source}: cameras[{i}]") for i, entry in enumerate(cams))
+    seen: dict[str, int] = {}
+    for i, cam in enumerate(cameras):
+        if cam.name in seen:
+            raise InputError(
+                f"{source}: cameras[{i}] ({cam.name}): name: duplicate camera name (also cameras[{seen[cam.name]}])"
+            )
+        seen[cam.name] = i
+    return Rig(cameras)
+
+
+def rig_to_dict(rig: Rig) -> dict[str, Any]:
+    """The JSON-ready dict of ``rig`` (inverse of :func:`rig_from_dict`, exact for floats)."""
+    out = []
+    for cam in rig.cameras:
+        entry: dict[str, Any] = {
+            "name": cam.name,
+            "width": cam.width,
+            "height": cam.height,
+            "K": cam.K.tolist(),
+            "dist": cam.dist.tolist(),
+            "R": cam.R.tolist(),
+            "t": cam.t.tolist(),
+        }
+        if cam.fps is not None:
+            entry["fps"] = cam.fps
+        out.append(entry)
+    return {"cameras": out}
+
+
+def load_rig(path: str | os.PathLike[str]) -> Rig:
+    """Read and validate a ``rig.json`` file.
+
+    Raises
+    ------
+    InputError
+        File missing or unreadable, invalid JSON (with line and column), or any
+        camera field invalid; the message names the file, camera and field.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{p}: rig file not found") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(f"{p}: cannot read rig file: {err}") from err
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise InputError(f"{p}:{err.lineno}:{err.colno}: invalid JSON: {err.msg}") from err
+    return rig_from_dict(data, source=str(p))
+
+
+def save_rig(rig: Rig, path: str | os.PathLike[str]) -> None:
+    """Write ``rig`` to ``path`` as JSON, atomically (temporary file + ``os.replace``)."""
+    p = Path(path)
+    text = json.dumps(rig_to_dict(rig), indent=2) + "\n"
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent if str(p.parent) else ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise

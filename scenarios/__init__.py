@@ -1,0 +1,1 @@
+"""Synthetic drone flights with ground truth, detection synthesis and evaluation metrics."""

@@ -1,0 +1,380 @@
+"""The ``swarmtrack`` command: simulate, track, eval, view and demo.
+
+User errors (bad files, bad arguments) end in one line on stderr and exit code 2,
+never a traceback; outputs already written stay complete.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from geometry.errors import InputError
+from swarmtrack import __version__
+
+EXIT_USER_ERROR = 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "run"):
+        parser.print_help()
+        return EXIT_USER_ERROR
+    try:
+        return int(args.run(args) or 0)
+    except InputError as err:
+        print(f"swarmtrack: error: {err}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print("swarmtrack: interrupted; outputs hold every frame finished so far", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+# ----------------------------------------------------------------------------- parser
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swarmtrack",
+        description="Detect, localise and track drone swarms in 3D from calibrated multi-camera detections.",
+    )
+    parser.add_argument("--version", action="version", version=f"swarmtrack {__version__}")
+    sub = parser.add_subparsers(title="commands", metavar="COMMAND")
+
+    p = sub.add_parser("simulate", help="write a synthetic flight: rig.json, truth.csv, detections.csv",
+                       description="Simulate a named scenario and write rig.json, truth.csv and detections.csv.")
+    p.add_argument("scenario", help="scenario name (see --list)", nargs="?")
+    p.add_argument("--list", action="store_true", help="list the built-in scenarios and exit")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--out", type=Path, help="output folder (created)")
+    _add_scenario_options(p)
+    p.set_defaults(run=_cmd_simulate)
+
+    p = sub.add_parser("track", help="track detections.csv into tracks.csv",
+                       description="Track the detections of a calibrated rig into 3D tracks (tracks.csv).")
+    p.add_argument("--rig", type=Path, required=True, help="rig.json")
+    p.add_argument("--detections", type=Path, required=True, help="detections.csv")
+    p.add_argument("--out", type=Path, required=True, help="tracks.csv to write (progressively)")
+    p.add_argument("--no-covariance", action="store_true", help="omit the position covariance columns")
+    _add_tracker_options(p)
+    _add_rerun_options(p)
+    p.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress line on stderr")
+    p.set_defaults(run=_cmd_track)
+
+    p = sub.add_parser("eval", help="score tracks.csv against truth.csv",
+                       description="CLEAR-MOT (MOTA, MOTP), IDF1, ID switches, fragmentations, RMSE, NEES and "
+                                   "range error per range bin, in 3D.")
+    p.add_argument("--truth", type=Path, required=True, help="truth.csv")
+    p.add_argument("--tracks", type=Path, required=True, help="tracks.csv")
+    p.add_argument("--rig", type=Path, help="rig.json: ranges are measured from the mean camera centre (else the origin)")
+    p.add_argument("--json", type=Path, help="also write every figure as JSON here")
+    _add_eval_options(p)
+    p.set_defaults(run=_cmd_eval)
+
+    p = sub.add_parser("view", help="build a Rerun recording from the files of an earlier run",
+                       description="Write a Rerun recording (.rrd) from rig.json, tracks.csv and optionally "
+                                   "detections.csv and truth.csv, without re-tracking.")
+    p.add_argument("--rig", type=Path, required=True)
+    p.add_argument("--tracks", type=Path, required=True)
+    p.add_argument("--detections", type=Path)
+    p.add_argument("--truth", type=Path)
+    p.add_argument("--rrd", type=Path, required=True, help="recording to write")
+    p.set_defaults(run=_cmd_view)
+
+    p = sub.add_parser("demo", help="simulate, track and evaluate a built-in scenario; print a summary",
+                       description="Simulate a built-in scenario, track it, evaluate against the truth and "
+                                   "write a Rerun recording; prints a summary.")
+    p.add_argument("scenario", nargs="?", default="swarm-50", help="scenario (default swarm-50)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--out", type=Path, default=Path("swarmtrack-demo"), help="output folder (default ./swarmtrack-demo)")
+    p.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
+    _add_scenario_options(p, duration_default=20.0)
+    _add_tracker_options(p)
+    _add_eval_options(p)
+    p.set_defaults(run=_cmd_demo)
+    return parser
+
+
+def _add_scenario_options(p: argparse.ArgumentParser, *, duration_default: float | None = None) -> None:
+    g = p.add_argument_group("scenario")
+    g.add_argument("--sigma", type=float, dest="pixel_sigma_px", help="detection centre noise, px (default 1)")
+    g.add_argument("--p-detect", type=float, dest="p_detect", help="detection probability (default 0.95)")
+    g.add_argument("--clutter", type=float, dest="clutter_per_image", help="false alarms per image, Poisson mean (default 1)")
+    g.add_argument("--duration", type=float, dest="duration_s", default=duration_default, help="seconds")
+    g.add_argument("--fps", type=float, dest="fps", help="frame rate (default 30)")
+    g.add_argument("--drones", type=int, dest="n_drones", help="number of drones")
+    g.add_argument("--range", type=_pair, dest="range_m", metavar="LO,HI", help="drone range band from the rig, m")
+    g.add_argument("--merge-px", type=float, dest="merge_px", help="drones closer than this in an image merge (default 3)")
+    g.add_argument("--drop-prob", type=float, dest="drop_prob", help="probability a camera drops a frame (default 0)")
+
+
+_SCENARIO_KEYS = ("pixel_sigma_px", "p_detect", "clutter_per_image", "duration_s", "fps", "n_drones",
+                  "range_m", "merge_px", "drop_prob")
+
+
+def _add_tracker_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("tracker")
+    g.add_argument("--pixel-sigma", type=float, help="assumed detection noise, px (default: the scenario's, else 1)")
+    g.add_argument("--accel-std", type=float, help="process noise: white acceleration std, m/s² (default 3)")
+    g.add_argument("--max-coast", type=float, help="seconds a confirmed track may go unobserved (default 1)")
+    g.add_argument("--confirm", type=_m_of_n, metavar="M/N", help="confirmation: M stereo hits in the first N frames (default 3/5)")
+    g.add_argument("--reacquire", type=float, help="seconds a lost track stays re-acquirable (default 5)")
+    g.add_argument("--min-range", type=float, help="new tracks closer than this (m) are rejected")
+    g.add_argument("--max-range", type=float, help="new tracks farther than this (m) are rejected")
+
+
+def _add_rerun_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("Rerun")
+    g.add_argument("--rrd", type=Path, help="save a Rerun recording here")
+    g.add_argument("--spawn", action="store_true", help="stream live to a spawned Rerun viewer")
+    g.add_argument("--connect", metavar="URL", help="stream live to a running viewer (e.g. rerun+http://127.0.0.1:9876/proxy)")
+    g.add_argument("--serve", action="store_true", help="host the web viewer on localhost and stream to it")
+
+
+def _add_eval_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("evaluation")
+    g.add_argument("--match-dist", type=float, default=1.0, help="match threshold, m (default 1)")
+    g.add_argument("--min-views", type=int, default=1,
+                   help="truth rows seen by fewer cameras are 'don't care' (default 1)")
+    g.add_argument("--band", type=_pair, metavar="LO,HI", default=(5.7, 7.7),
+                   help="range band for the headline range error, m (default 5.7,7.7: the paper's)")
+
+
+def _pair(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise argparse.ArgumentTypeError(f"expected finite LO < HI, got {text!r}")
+    return lo, hi
+
+
+def _m_of_n(text: str) -> tuple[int, int]:
+    try:
+        m, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected M/N (two integers), got {text!r}") from None
+    return m, n
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+def _scenario_overrides(args: argparse.Namespace) -> dict:
+    return {k: getattr(args, k) for k in _SCENARIO_KEYS if getattr(args, k, None) is not None}
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from scenarios.catalog import SCENARIOS
+
+    if args.list or not args.scenario:
+        for name, spec in SCENARIOS.items():
+            print(f"{name:16s} {getattr(spec, 'description', '')}")
+        return 0 if args.list else EXIT_USER_ERROR
+    if args.out is None:
+        raise InputError("simulate: --out FOLDER is required")
+    scenario = _simulate(args.scenario, args.seed, _scenario_overrides(args), args.out)
+    print(f"wrote {args.out}/rig.json, truth.csv ({len(scenario.truth.frame)} rows), "
+          f"detections.csv ({len(scenario.detections.frame)} rows)")
+    return 0
+
+
+def _simulate(name: str, seed: int, overrides: dict, out: Path):
+    from geometry.rig import save_rig
+    from scenarios.catalog import build_scenario
+    from swarmtrack.formats import write_detections, write_truth
+
+    scenario = build_scenario(name, seed=seed, **overrides)
+    _make_dir(out)
+    save_rig(scenario.rig, out / "rig.json")
+    write_truth(out / "truth.csv", scenario.truth)
+    write_detections(out / "detections.csv", scenario.detections, scenario.rig)
+    meta = dict(scenario.meta)
+    meta.update(name=name, seed=seed)
+    from swarmtrack.formats import write_json_atomic
+
+    write_json_atomic(out / "scenario.json", meta)
+    return scenario
+
+
+def _tracker_config(args: argparse.Namespace, *, default_sigma: float | None = None):
+    from tracker.config import TrackerConfig
+
+    kw = {}
+    sigma = args.pixel_sigma if args.pixel_sigma is not None else default_sigma
+    if sigma is not None:
+        kw["pixel_sigma_px"] = sigma
+    for arg, key in (("accel_std", "accel_std_mps2"), ("max_coast", "max_coast_secs"), ("reacquire", "reacquire_secs"),
+                     ("min_range", "min_range_m"), ("max_range", "max_range_m")):
+        if getattr(args, arg) is not None:
+            kw[key] = getattr(args, arg)
+    if args.confirm is not None:
+        kw["confirm_hits"], kw["confirm_window"] = args.confirm
+    return TrackerConfig(**kw)
+
+
+def _cmd_track(args: argparse.Namespace) -> int:
+    from geometry.rig import load_rig
+    from swarmtrack.formats import TracksWriter, check_writable, read_detections
+    from swarmtrack.pipeline import Progress, track_frames
+
+    config = _tracker_config(args)
+    rig = load_rig(args.rig)
+    check_writable(args.out)
+    sinks = _open_sinks(args, rig)  # fails on a bad --rrd before any tracking
+    detections = read_detections(args.detections, rig, warn=_warn)
+    n_frames = int(detections.frame_numbers.size)
+    progress = Progress(n_frames, enabled=_progress_enabled(args.progress, n_frames))
+    try:
+        with TracksWriter(args.out, with_covariance=not args.no_covariance) as writer:
+            stats = track_frames(rig, detections.frames(rig, fill_gaps=True), config=config, writer=writer, sinks=sinks, progress=progress)
+    finally:
+        for sink in sinks:
+            sink.close()
+    print(f"tracked {stats.frames} frames in {stats.total_secs:.2f} s (tracker {stats.tracker_fps:.0f} frames/s): "
+          f"{stats.track_ids} tracks, {stats.rows_written} rows -> {args.out}")
+    if args.rrd:
+        print(f"recording: {args.rrd}  (open with: rerun {args.rrd})")
+    return 0
+
+
+def _open_sinks(args: argparse.Namespace, rig) -> list:
+    modes = [m for m, on in (("file", args.rrd is not None), ("spawn", args.spawn),
+                             ("connect", args.connect is not None), ("serve", args.serve)) if on]
+    if not modes:
+        return []
+    if len(modes) > 1 and "file" not in modes or len([m for m in modes if m != "file"]) > 1:
+        raise InputError(f"choose one live Rerun target, got {', '.join('--' + m for m in modes if m != 'file')}")
+    from swarmtrack.rerun_sink import RerunSink, check_rrd_path
+
+    if args.rrd is not None:
+        check_rrd_path(args.rrd)
+    live = [m for m in modes if m != "file"]
+    if live:
+        return [RerunSink(rig, mode=live[0], path=args.rrd, url=args.connect)]
+    return [RerunSink(rig, mode="file", path=args.rrd)]
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from swarmtrack.formats import read_tracks, read_truth, write_json_atomic
+
+    origin = None
+    if args.rig is not None:
+        from geometry.rig import load_rig
+
+        origin = np.mean([c.center_world for c in load_rig(args.rig).cameras], axis=0)
+    truth = read_truth(args.truth)
+    tracks = read_tracks(args.tracks)
+    summary = _evaluate_and_print(truth, tracks, args, origin)
+    if args.json is not None:
+        write_json_atomic(args.json, summary)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _evaluate_and_print(truth, tracks, args, origin) -> dict:
+    from scenarios.metrics import evaluate, range_error_in_band
+
+    result = evaluate(truth, tracks, match_dist_m=args.match_dist, origin_world=origin, min_views=args.min_views)
+    print(result.format_table())
+    lo, hi = args.band
+    band = range_error_in_band(result, lo, hi)
+    print(f"  mean range error at {lo:g}-{hi:g} m: {band:.2f} % (the paper: 23 %)" if np.isfinite(band)
+          else f"  no matches at {lo:g}-{hi:g} m")
+    summary = result.summary()
+    summary["band_m"] = [lo, hi]
+    summary["band_range_error_pct"] = None if not np.isfinite(band) else band
+    return summary
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from geometry.rig import load_rig
+    from swarmtrack.formats import read_detections, read_tracks, read_truth
+    from swarmtrack.recording import build_recording_from_files
+    from swarmtrack.rerun_sink import check_rrd_path
+
+    rig = load_rig(args.rig)
+    check_rrd_path(args.rrd)
+    tracks = read_tracks(args.tracks)
+    detections = read_detections(args.detections, rig, warn=_warn) if args.detections else None
+    truth = read_truth(args.truth) if args.truth else None
+    build_recording_from_files(rig, tracks, detections=detections, truth=truth, path=args.rrd)
+    print(f"wrote {args.rrd}  (open with: rerun {args.rrd})")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from geometry.rig import load_rig
+    from swarmtrack.formats import TracksWriter, read_detections, read_tracks, read_truth, write_json_atomic
+    from swarmtrack.pipeline import Progress, track_frames
+
+    out: Path = args.out
+    overrides = _scenario_overrides(args)
+    print(f"demo: simulating {args.scenario} (seed {args.seed}) into {out}/")
+    scenario = _simulate(args.scenario, args.seed, overrides, out)
+    rig = load_rig(out / "rig.json")
+    config = _tracker_config(args, default_sigma=overrides.get("pixel_sigma_px"))
+    detections = read_detections(out / "detections.csv", rig, warn=_warn)
+    sinks = []
+    rrd = out / "demo.rrd"
+    if not args.no_rrd:
+        from swarmtrack.rerun_sink import RerunSink, check_rrd_path
+
+        check_rrd_path(rrd)
+        sinks = [RerunSink(rig, mode="file", path=rrd, truth=read_truth(out / "truth.csv"))]
+    n_frames = int(detections.frame_numbers.size)
+    try:
+        with TracksWriter(out / "tracks.csv") as writer:
+            stats = track_frames(rig, detections.frames(rig, fill_gaps=True), config=config, writer=writer, sinks=sinks,
+                                 progress=Progress(n_frames, enabled=_progress_enabled("auto", n_frames)))
+    finally:
+        for sink in sinks:
+            sink.close()
+    print(f"demo: {len(scenario.truth.frame)} truth rows, {len(detections)} detections; tracked {stats.frames} frames "
+          f"in {stats.total_secs:.2f} s (tracker {stats.tracker_fps:.0f} frames/s), {stats.track_ids} track ids")
+    origin = np.mean([c.center_world for c in rig.cameras], axis=0)
+    summary = _evaluate_and_print(read_truth(out / "truth.csv"), read_tracks(out / "tracks.csv"), args, origin)
+    write_json_atomic(out / "eval.json", summary)
+    print(f"demo: files in {out}/ (rig.json, truth.csv, detections.csv, tracks.csv, eval.json"
+          + (", demo.rrd)" if sinks else ")"))
+    if sinks:
+        print(f"demo: open the recording with:  rerun {rrd}")
+    return 0
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _make_dir(path: Path) -> None:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"{path}: cannot create folder: {err.strerror or err}") from None
+    if not os.access(path, os.W_OK):
+        raise InputError(f"{path}: folder is not writable")
+
+
+def _warn(message: str) -> None:
+    print(f"swarmtrack: warning: {message}", file=sys.stderr)
+
+
+def _progress_enabled(choice: str, n_frames: int) -> bool:
+    if choice == "on":
+        return True
+    if choice == "off":
+        return False
+    return sys.stderr.isatty() and n_frames > 300
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

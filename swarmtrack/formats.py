@@ -1,0 +1,856 @@
+"""Readers and writers for the public files at swarmtrack's edge.
+
+The contract is ``shared/spec/formats.md``: ``detections.csv``, ``truth.csv`` and
+``tracks.csv`` (``rig.json`` belongs to :mod:`geometry.rig`). Columns named there are
+written in that order with those names; readers find columns by header name, so
+other tools may add columns anywhere (unknown ones are ignored).
+
+Every problem with a file is one line of :class:`geometry.errors.InputError` built
+by :func:`geometry.errors.located`: ``path:line: field name: what is wrong``, with
+1-based line numbers of the file (the header is line 1).
+
+Speed: parsing goes through numpy's C reader (``np.loadtxt`` on the list of lines) and
+all checks are vectorised; when the fast reader rejects a file (a stray comma, a
+word in a number column, quoted fields) a row-by-row reader with :mod:`csv` runs
+instead, either finding the first bad line for the message or returning the same
+columns. Writers format a whole block of rows with a single ``%`` operation.
+
+Writes are atomic (temporary file in the target directory, then ``os.replace``),
+except :class:`TracksWriter`, which writes the final file progressively so that an
+interrupted run keeps every frame it processed.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from geometry.errors import InputError, located
+from tracker.types import CameraDetections, FrameDetections, FrameResult, TrackStatus
+
+if TYPE_CHECKING:  # only for annotations: the edge reads rig.names and nothing else
+    from geometry.rig import Rig
+
+PathLike = str | os.PathLike
+
+#: Columns of detections.csv, in the order formats.md gives them.
+DETECTION_COLUMNS = ("frame", "time", "camera", "cx", "cy", "w", "h", "score")
+#: Columns of truth.csv.
+TRUTH_COLUMNS = ("frame", "time", "drone_id", "x", "y", "z", "vx", "vy", "vz")
+#: Columns of tracks.csv.
+TRACK_COLUMNS = ("frame", "time", "track_id", "x", "y", "z", "vx", "vy", "vz", "status")
+#: Optional position covariance columns of tracks.csv (m^2), all six or none.
+COVARIANCE_COLUMNS = ("var_x", "var_y", "var_z", "cov_xy", "cov_xz", "cov_yz")
+#: (row, column) of each covariance column in the 3x3 position covariance.
+_COVARIANCE_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+TRACK_STATUSES = ("confirmed", "coasting")
+
+# Times written with 6 decimals differ by up to 5e-7 s from the float they came from,
+# so two writers of "the same" time may disagree in the last digit.
+_TIME_TOL_S = 1e-6
+# float64 holds every integer up to 2**53 exactly; beyond that "integer" means nothing.
+_MAX_EXACT_INT = 2.0**53
+_FORMAT_CHUNK_ROWS = 20_000
+# the process umask, read once at import (os.umask can only be read by setting it)
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+_FMT_TIME = "%.6f"  # µs
+_FMT_PIXEL = "%.4f"  # 1e-4 px, far below any detector's accuracy
+_FMT_SCORE = "%.6f"
+_FMT_METRE = "%.6f"  # µm and µm/s
+_FMT_COV = "%.9g"
+
+
+# ----------------------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True, eq=False)
+class _Table:
+    """The parsed columns of one CSV file, rows in file order."""
+
+    path: str
+    header: tuple[str, ...]
+    line: np.ndarray  # (N,) int64 1-based line number of each row in the file
+    columns: dict[str, np.ndarray]  # float64 or str, only the columns asked for
+
+    def __len__(self) -> int:
+        return int(self.line.shape[0])
+
+    def has(self, name: str) -> bool:
+        return name in self.columns
+
+
+def _read_text(path: PathLike) -> str:
+    try:
+        return Path(path).read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise located("file not found", path=path) from None
+    except IsADirectoryError:
+        raise located("is a directory, expected a CSV file", path=path) from None
+    except UnicodeDecodeError as err:
+        raise located(f"not UTF-8 text ({err.reason} at byte {err.start})", path=path) from None
+    except OSError as err:
+        raise located(f"cannot read: {err.strerror or err}", path=path) from None
+
+
+def _split_lines(text: str, path: PathLike, required: tuple[str, ...]) -> tuple[str, list[str], np.ndarray]:
+    """Header line, data lines (blank ones dropped) and their 1-based line numbers."""
+    lines = text.splitlines()
+    while lines and not lines[-1].strip():
+        lines.pop()
+    if not lines:
+        raise located(f"empty file, expected the header line {','.join(required)}", path=path)
+    body = lines[1:]
+    if "" in body or any(map(str.isspace, body)):  # rare: keep line numbers honest
+        keep = [i for i, line in enumerate(body) if line.strip()]
+        return lines[0], [body[i] for i in keep], np.asarray(keep, dtype=np.int64) + 2
+    return lines[0], body, np.arange(2, len(body) + 2, dtype=np.int64)
+
+
+def _parse_header(line: str, path: PathLike, required: tuple[str, ...]) -> tuple[str, ...]:
+    header = tuple(name.strip() for name in next(csv.reader([line])))
+    seen: set[str] = set()
+    for name in header:
+        if name in seen:
+            raise located(f"column {name!r} appears twice in the header", path=path, row=1)
+        seen.add(name)
+    missing = [name for name in required if name not in seen]
+    if missing:
+        raise located(
+            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+            f"the header must name {','.join(required)}",
+            path=path,
+            row=1,
+        )
+    return header
+
+
+def _read_csv(
+    path: PathLike, *, required: tuple[str, ...], optional: tuple[str, ...] = (), strings: frozenset[str] = frozenset()
+) -> _Table:
+    """Read the required columns and any optional ones present; ``strings`` stay text."""
+    text = _read_text(path)
+    header_line, body, line = _split_lines(text, path, required)
+    header = _parse_header(header_line, path, required)
+    wanted = [name for name in header if name in required or name in optional]
+    index = {name: header.index(name) for name in wanted}
+    n_commas = text.count(",") - header_line.count(",")
+    regular = '"' not in text and n_commas == len(body) * (len(header) - 1)
+    columns = None
+    if regular:
+        try:
+            columns = _parse_fast(body, index, strings)
+        except (ValueError, OverflowError):
+            columns = None
+    if columns is None:
+        columns = _parse_slow(body, line, index, strings, header, path)
+    return _Table(str(path), header, line, columns)
+
+
+def _parse_fast(body: list[str], index: dict[str, int], strings: frozenset[str]) -> dict[str, np.ndarray]:
+    """numpy's C reader; raises ValueError on anything it cannot convert."""
+    numeric = [name for name in index if name not in strings]
+    if not body:
+        return {name: np.zeros(0, dtype=np.str_ if name in strings else np.float64) for name in index}
+    columns: dict[str, np.ndarray] = {}
+    if numeric:
+        values = np.loadtxt(
+            body, delimiter=",", usecols=[index[n] for n in numeric], dtype=np.float64, comments=None, ndmin=2
+        )
+        columns.update({name: np.ascontiguousarray(values[:, k]) for k, name in enumerate(numeric)})
+    for name in index:
+        if name in strings:
+            text = np.loadtxt(body, delimiter=",", usecols=[index[name]], dtype=np.str_, comments=None, ndmin=1)
+            columns[name] = np.char.strip(text)
+    return {name: columns[name] for name in index}
+
+
+def _parse_slow(
+    body: list[str],
+    line: np.ndarray,
+    index: dict[str, int],
+    strings: frozenset[str],
+    header: tuple[str, ...],
+    path: PathLike,
+) -> dict[str, np.ndarray]:
+    """Row-by-row reader with :mod:`csv` (quotes allowed) that names the first bad line."""
+    cells: dict[str, list] = {name: [] for name in index}
+    for row_line, row in zip(line.tolist(), csv.reader(body)):
+        if len(row) != len(header):
+            raise located(
+                f"expected {len(header)} comma-separated fields as in the header, got {len(row)}",
+                path=path,
+                row=row_line,
+            )
+        for name, j in index.items():
+            cell = row[j].strip()
+            if name in strings:
+                cells[name].append(cell)
+                continue
+            try:
+                cells[name].append(float(cell))
+            except ValueError:
+                raise located(f"expected a number, got {row[j]!r}", path=path, row=row_line, field=name) from None
+    return {
+        name: np.array(cells[name], dtype=np.str_ if name in strings else np.float64) for name in index
+    }
+
+
+class _Problems:
+    """Collects the first failing row of each check; reports the earliest line."""
+
+    def __init__(self, table: _Table) -> None:
+        self.table = table
+        self.first: tuple[int, str, str] | None = None  # (line, field, message)
+
+    def flag(self, bad: np.ndarray, field: str, describe: Callable[[int], str]) -> None:
+        hits = np.flatnonzero(bad)
+        if hits.size == 0:
+            return
+        i = int(hits[0])  # rows are in file order, so this is the earliest line
+        line = int(self.table.line[i])
+        if self.first is None or line < self.first[0]:
+            self.first = (line, field, describe(i))
+
+    def raise_first(self) -> None:
+        if self.first is not None:
+            line, field, message = self.first
+            raise located(message, path=self.table.path, row=line, field=field)
+
+
+def _finite(table: _Table, problems: _Problems, name: str) -> np.ndarray:
+    values = table.columns[name]
+    problems.flag(~np.isfinite(values), name, lambda i: f"must be finite, got {float(values[i])!r}")
+    return values
+
+
+def _integers(table: _Table, problems: _Problems, name: str) -> np.ndarray:
+    """The column as int64; non-integers are flagged (and read as 0 here)."""
+    values = _finite(table, problems, name)
+    finite = np.isfinite(values)
+    ok = finite & (values == np.round(values)) & (np.abs(values) <= _MAX_EXACT_INT)
+    problems.flag(finite & ~ok, name, lambda i: f"must be an integer, got {float(values[i])!r}")
+    return np.where(ok, values, 0.0).astype(np.int64)
+
+
+def _bounded(table: _Table, problems: _Problems, name: str, low: float, high: float = math.inf) -> np.ndarray:
+    values = _finite(table, problems, name)
+    allowed = f">= {low:g}" if high == math.inf else f"in [{low:g}, {high:g}]"
+    problems.flag((values < low) | (values > high), name, lambda i: f"must be {allowed}, got {float(values[i])!r}")
+    return values
+
+
+def _check_times(table: _Table, frame: np.ndarray, time_s: np.ndarray, group: np.ndarray, label: Callable[[int], str]) -> None:
+    """Within each group: one time per frame, and time never decreasing as frame grows.
+
+    ``group`` holds one key per row (a camera index, or all zeros for a whole-file
+    check); ``label(g)`` names a group in messages ("" or " for camera 'left'").
+    """
+    if frame.size < 2:
+        return
+    order = np.lexsort((frame, group))
+    g, f, t = group[order], frame[order], time_s[order]
+    same = g[1:] == g[:-1]
+    differs = same & (f[1:] == f[:-1]) & (np.abs(t[1:] - t[:-1]) > _TIME_TOL_S)
+    backwards = same & (f[1:] > f[:-1]) & (t[1:] < t[:-1] - _TIME_TOL_S)
+    bad = np.flatnonzero(differs | backwards)
+    if bad.size == 0:
+        return
+    lines = np.maximum(table.line[order[bad]], table.line[order[bad + 1]])
+    k = int(bad[np.argmin(lines)])
+    a, b = int(order[k]), int(order[k + 1])  # a: the earlier frame (or the same one)
+    la, lb = int(table.line[a]), int(table.line[b])
+    if differs[k]:
+        message = f"frame {int(f[k])} has time {float(t[k + 1])!r} on line {lb} but {float(t[k])!r} on line {la}{label(int(g[k]))}"
+    else:
+        message = (
+            f"time goes backwards{label(int(g[k]))}: frame {int(f[k])} is at {float(t[k])!r} s (line {la}) "
+            f"but later frame {int(f[k + 1])} is at {float(t[k + 1])!r} s (line {lb})"
+        )
+    raise located(message, path=table.path, row=max(la, lb), field="time")
+
+
+def _check_unique(table: _Table, frame: np.ndarray, ids: np.ndarray, field: str) -> None:
+    """Each id at most once per frame."""
+    if frame.size < 2:
+        return
+    order = np.lexsort((ids, frame))
+    dup = np.flatnonzero((frame[order][1:] == frame[order][:-1]) & (ids[order][1:] == ids[order][:-1]))
+    if dup.size == 0:
+        return
+    pairs = np.sort(np.stack([table.line[order[dup]], table.line[order[dup + 1]]], axis=1), axis=1)
+    k = int(np.argmin(pairs[:, 1]))
+    row = int(order[dup[k]])
+    raise located(
+        f"{field} {int(ids[row])} appears twice in frame {int(frame[row])} (lines {int(pairs[k, 0])} and {int(pairs[k, 1])})",
+        path=table.path,
+        row=int(pairs[k, 1]),
+        field=field,
+    )
+
+
+def _camera_indices(table: _Table, problems: _Problems, names: tuple[str, ...]) -> np.ndarray:
+    cameras = table.columns["camera"]
+    unique, inverse = np.unique(cameras, return_inverse=True)
+    lookup = np.array([names.index(u) if u in names else -1 for u in unique.tolist()], dtype=np.int64)
+    index = lookup[inverse.reshape(-1)] if cameras.size else np.zeros(0, dtype=np.int64)
+    rig_names = ", ".join(repr(n) for n in names)
+    problems.flag(index < 0, "camera", lambda i: f"unknown camera {str(cameras[i])!r}; the rig has {rig_names}")
+    return index
+
+
+# ----------------------------------------------------------------------------- detections
+
+
+@dataclass(frozen=True, eq=False)
+class DetectionsFile:
+    """The rows of one detections.csv, sorted stably by ``(frame, camera_index)``.
+
+    Attributes
+    ----------
+    path : the file read.
+    camera_names : rig camera names in rig order; ``camera_index`` points into them.
+    frame : (D,) int64 frame index.
+    time_s : (D,) float64 time of that frame for that camera (s).
+    camera_index : (D,) int64 rig index of the camera.
+    centers_px : (D, 2) float64 box centres, raw image pixels.
+    sizes_px : (D, 2) float64 box width and height (px), >= 0.
+    scores : (D,) float64 in [0, 1].
+    line : (D,) int64 line of each row in the file (header = 1), for messages.
+    class_id : (D,) int64 from the optional ``class`` column, else None.
+    truth_id : (D,) int64 from the optional ``truth_id`` column (simulator output), else None.
+
+    All arrays are read-only.
+    """
+
+    path: str
+    camera_names: tuple[str, ...]
+    frame: np.ndarray
+    time_s: np.ndarray
+    camera_index: np.ndarray
+    centers_px: np.ndarray
+    sizes_px: np.ndarray
+    scores: np.ndarray
+    line: np.ndarray
+    class_id: np.ndarray | None = None
+    truth_id: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        for value in vars(self).values():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+
+    def __len__(self) -> int:
+        return int(self.frame.shape[0])
+
+    @property
+    def camera(self) -> np.ndarray:
+        """(D,) str camera name of each row."""
+        return np.asarray(self.camera_names, dtype=np.str_)[self.camera_index]
+
+    @property
+    def frame_numbers(self) -> np.ndarray:
+        """(F,) int64 the distinct frames that have rows, increasing."""
+        return np.unique(self.frame)
+
+    def frames(self, rig: Rig | None = None, *, fill_gaps: bool = False) -> Iterator[FrameDetections]:
+        """One :class:`FrameDetections` per frame, in increasing frame order.
+
+        Parameters
+        ----------
+        rig : optional; when given it must have the cameras the file was read with.
+        fill_gaps : also yield the frames missing between two frames of the file (a
+            frame with no detections has no rows, formats.md), with no detections
+            and a time interpolated linearly in frame index. Frames before the first
+            or after the last row cannot be known and are never yielded.
+
+        Notes
+        -----
+        A synchronised rig delivers an image from every camera in every frame, but a
+        file cannot say so for an image without detections. So every camera that has
+        at least one row anywhere in the file is in every frame's ``views`` (with zero
+        detections where it has no rows); a camera without any rows is never in
+        ``views``. ``time_s`` of a frame is the latest time its rows carry (cameras
+        may stamp a frame slightly differently; the reader checks that these frame
+        times never decrease).
+        """
+        if rig is not None and tuple(rig.names) != self.camera_names:
+            raise ValueError(f"rig cameras {tuple(rig.names)} differ from those the file was read with {self.camera_names}")
+        if len(self) == 0:
+            return
+        n_cam = len(self.camera_names)
+        starts = np.flatnonzero(np.r_[True, self.frame[1:] != self.frame[:-1]])
+        block = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, len(self)]))
+        # rows are sorted by (frame, camera), so (block, camera) cells are contiguous
+        cuts = np.searchsorted(block * n_cam + self.camera_index, np.arange(starts.size * n_cam + 1))
+        active = np.flatnonzero(np.bincount(self.camera_index, minlength=n_cam)).tolist()
+        frame_ids = self.frame[starts].tolist()
+        times = np.maximum.reduceat(self.time_s, starts).tolist()
+        for b, (frame, time_s) in enumerate(zip(frame_ids, times)):
+            if fill_gaps and b > 0:
+                yield from self._gap_frames(frame_ids[b - 1], times[b - 1], frame, time_s, active)
+            views = {self.camera_names[c]: self._cell(cuts[b * n_cam + c], cuts[b * n_cam + c + 1]) for c in active}
+            yield FrameDetections(frame=frame, time_s=time_s, views=views)
+
+    iter_frames = frames  # the same iterator under the name the CLI may use
+
+    def _cell(self, start: int, stop: int) -> CameraDetections:
+        return CameraDetections(self.centers_px[start:stop], self.sizes_px[start:stop], self.scores[start:stop])
+
+    def _gap_frames(self, frame_a: int, time_a: float, frame_b: int, time_b: float, active: list[int]) -> Iterator[FrameDetections]:
+        for frame in range(frame_a + 1, frame_b):
+            time_s = time_a + (time_b - time_a) * (frame - frame_a) / (frame_b - frame_a)
+            views = {self.camera_names[c]: CameraDetections.empty() for c in active}
+            yield FrameDetections(frame=frame, time_s=time_s, views=views)
+
+
+def read_detections(path: PathLike, rig: Rig, *, warn: Callable[[str], None] | None = None) -> DetectionsFile:
+    """Read and validate a detections.csv for ``rig``.
+
+    Parameters
+    ----------
+    path : the CSV file (formats.md: ``frame,time,camera,cx,cy,w,h,score`` and an
+        optional ``class``; a ``truth_id`` column, as the simulator writes, is read too).
+    rig : the cameras; only ``rig.names`` is used.
+    warn : called with a one-line message for each rig camera without any detection.
+
+    Returns
+    -------
+    DetectionsFile, rows sorted stably by ``(frame, camera_index)``. A file with only
+    the header is valid and has no rows.
+
+    Raises
+    ------
+    InputError
+        Missing or empty file, a missing column, a field that is not a number, not
+        finite, a non-integer frame, negative w or h, a score outside [0, 1], a camera
+        not in the rig, or times that disagree: one camera with two times for one
+        frame, a camera's time decreasing as frame increases, or frame times (the
+        latest of the frame's rows) decreasing.
+    """
+    table = _read_csv(path, required=DETECTION_COLUMNS, optional=("class", "truth_id"), strings=frozenset({"camera"}))
+    names = tuple(rig.names)
+    problems = _Problems(table)
+    frame = _integers(table, problems, "frame")
+    time_s = _finite(table, problems, "time")
+    centers = [_finite(table, problems, name) for name in ("cx", "cy")]
+    sizes = [_bounded(table, problems, name, 0.0) for name in ("w", "h")]
+    scores = _bounded(table, problems, "score", 0.0, 1.0)
+    class_id = _integers(table, problems, "class") if table.has("class") else None
+    truth_id = _integers(table, problems, "truth_id") if table.has("truth_id") else None
+    camera_index = _camera_indices(table, problems, names)
+    problems.raise_first()
+    _check_times(table, frame, time_s, camera_index, lambda c: f" for camera {names[c]!r}")
+    order = np.lexsort((camera_index, frame))  # stable: ties keep file order
+    result = DetectionsFile(
+        path=str(path),
+        camera_names=names,
+        frame=frame[order],
+        time_s=time_s[order],
+        camera_index=camera_index[order],
+        centers_px=np.stack(centers, axis=1)[order],
+        sizes_px=np.stack(sizes, axis=1)[order],
+        scores=scores[order],
+        line=table.line[order],
+        class_id=None if class_id is None else class_id[order],
+        truth_id=None if truth_id is None else truth_id[order],
+    )
+    _check_frame_times(result)
+    if warn is not None:
+        counts = np.bincount(result.camera_index, minlength=len(names))
+        for name, count in zip(names, counts.tolist()):
+            if count == 0:
+                warn(f"{Path(path).name}: camera {name!r} has no detections")
+    return result
+
+
+def _check_frame_times(det: DetectionsFile) -> None:
+    """The time of a frame (latest of its rows) must not decrease from frame to frame."""
+    if len(det) == 0:
+        return
+    starts = np.flatnonzero(np.r_[True, det.frame[1:] != det.frame[:-1]])
+    latest = np.maximum.reduceat(det.time_s, starts)
+    bad = np.flatnonzero(latest[1:] < latest[:-1] - _TIME_TOL_S)
+    if bad.size == 0:
+        return
+    k = int(bad[0])
+    stop = starts[k + 2] if k + 2 < starts.size else len(det)
+    row = int(starts[k + 1] + np.argmax(det.time_s[starts[k + 1] : stop]))
+    raise located(
+        f"frame {int(det.frame[row])} is at {float(latest[k + 1])!r} s (its latest camera time), "
+        f"earlier than frame {int(det.frame[starts[k]])} at {float(latest[k])!r} s",
+        path=det.path,
+        row=int(det.line[row]),
+        field="time",
+    )
+
+
+# ----------------------------------------------------------------------------- truth and tracks
+
+
+def read_truth(path: PathLike) -> dict[str, np.ndarray]:
+    """Read and validate a truth.csv.
+
+    Returns
+    -------
+    dict with ``frame`` (T,) int64, ``time_s`` (T,) s, ``drone_id`` (T,) int64,
+    ``position`` (T, 3) m, ``velocity`` (T, 3) m/s, world frame, and ``visible_views``
+    (T,) int64 when the file has that column; rows sorted by ``(frame, drone_id)``.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_detections` for the fields; also a drone twice in one frame,
+        rows of one frame with different times, or time decreasing as frame increases.
+    """
+    table = _read_csv(path, required=TRUTH_COLUMNS, optional=("visible_views",))
+    problems = _Problems(table)
+    frame = _integers(table, problems, "frame")
+    time_s = _finite(table, problems, "time")
+    drone_id = _integers(table, problems, "drone_id")
+    position = np.stack([_finite(table, problems, n) for n in ("x", "y", "z")], axis=1)
+    velocity = np.stack([_finite(table, problems, n) for n in ("vx", "vy", "vz")], axis=1)
+    visible = None
+    if table.has("visible_views"):
+        visible = _integers(table, problems, "visible_views")
+        problems.flag(visible < 0, "visible_views", lambda i: f"must be >= 0, got {int(visible[i])}")
+    problems.raise_first()
+    _check_times(table, frame, time_s, np.zeros_like(frame), lambda _: "")
+    _check_unique(table, frame, drone_id, "drone_id")
+    order = np.lexsort((drone_id, frame))
+    out = {"frame": frame, "time_s": time_s, "drone_id": drone_id, "position": position, "velocity": velocity}
+    if visible is not None:
+        out["visible_views"] = visible
+    return {name: value[order] for name, value in out.items()}
+
+
+def read_tracks(path: PathLike) -> dict[str, np.ndarray]:
+    """Read and validate a tracks.csv.
+
+    Returns
+    -------
+    dict with ``frame`` (M,) int64, ``time_s`` (M,) s, ``track_id`` (M,) int64,
+    ``position`` (M, 3) m, ``velocity`` (M, 3) m/s, ``status`` (M,) str
+    (``confirmed`` / ``coasting``) and, when the file has the six covariance columns,
+    ``covariance`` (M, 3, 3) position covariance (m^2); sorted by ``(frame, track_id)``.
+
+    Raises
+    ------
+    InputError
+        Field problems as :func:`read_truth`; an unknown status; some but not all
+        covariance columns; a negative variance; a track twice in one frame.
+    """
+    table = _read_csv(path, required=TRACK_COLUMNS, optional=COVARIANCE_COLUMNS, strings=frozenset({"status"}))
+    present = [name for name in COVARIANCE_COLUMNS if table.has(name)]
+    if present and len(present) < len(COVARIANCE_COLUMNS):
+        missing = ", ".join(n for n in COVARIANCE_COLUMNS if n not in present)
+        raise located(f"covariance columns come all six or none; {missing} missing", path=path, row=1)
+    problems = _Problems(table)
+    frame = _integers(table, problems, "frame")
+    time_s = _finite(table, problems, "time")
+    track_id = _integers(table, problems, "track_id")
+    position = np.stack([_finite(table, problems, n) for n in ("x", "y", "z")], axis=1)
+    velocity = np.stack([_finite(table, problems, n) for n in ("vx", "vy", "vz")], axis=1)
+    status = table.columns["status"]
+    allowed = ", ".join(TRACK_STATUSES)
+    problems.flag(~np.isin(status, TRACK_STATUSES), "status", lambda i: f"must be one of {allowed}, got {str(status[i])!r}")
+    covariance = _covariance(table, problems) if present else None
+    problems.raise_first()
+    _check_times(table, frame, time_s, np.zeros_like(frame), lambda _: "")
+    _check_unique(table, frame, track_id, "track_id")
+    order = np.lexsort((track_id, frame))
+    out = {"frame": frame, "time_s": time_s, "track_id": track_id, "position": position, "velocity": velocity, "status": status}
+    if covariance is not None:
+        out["covariance"] = covariance
+    return {name: value[order] for name, value in out.items()}
+
+
+def _covariance(table: _Table, problems: _Problems) -> np.ndarray:
+    cov = np.zeros((len(table), 3, 3))
+    for name, (r, c) in zip(COVARIANCE_COLUMNS, _COVARIANCE_INDEX):
+        values = _bounded(table, problems, name, 0.0) if r == c else _finite(table, problems, name)
+        cov[:, r, c] = cov[:, c, r] = values
+    return cov
+
+
+# ----------------------------------------------------------------------------- writing
+
+
+def check_writable(path: PathLike) -> None:
+    """Raise InputError (one line) unless a file can be created or replaced at ``path``.
+
+    For the CLI to check ``--out`` / ``--rrd`` before any tracking starts.
+    """
+    target = Path(path)
+    folder = target.parent
+    if target.is_dir():
+        raise located("is a directory, expected a file path", path=path)
+    if not folder.exists():
+        raise located(f"cannot write: directory {str(folder)!r} does not exist", path=path)
+    if not folder.is_dir():
+        raise located(f"cannot write: {str(folder)!r} is not a directory", path=path)
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise located(f"cannot write: directory {str(folder)!r} is not writable", path=path)
+    if target.exists() and not os.access(target, os.W_OK):
+        raise located("cannot write: the file exists and is not writable", path=path)
+
+
+def _atomic_write_text(path: PathLike, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path``, then rename it over ``path``."""
+    target = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    except OSError as err:
+        raise located(f"cannot write: {err.strerror or err}", path=path) from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
+            handle.write(text)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual mode
+        os.replace(tmp, target)
+    except OSError as err:
+        os.unlink(tmp)
+        raise located(f"cannot write: {err.strerror or err}", path=path) from None
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def _format_rows(row_format: str, columns: list[list[Any]]) -> str:
+    """Format rows given as columns of Python values with one ``%`` per chunk of rows.
+
+    One big format string is several times faster than formatting row by row, and
+    chunking bounds the memory of the argument tuple.
+    """
+    n = len(columns[0]) if columns else 0
+    parts = []
+    for start in range(0, n, _FORMAT_CHUNK_ROWS):
+        chunk = [column[start : start + _FORMAT_CHUNK_ROWS] for column in columns]
+        rows = len(chunk[0])
+        parts.append((row_format * rows) % tuple(itertools.chain.from_iterable(zip(*chunk))))
+    return "".join(parts)
+
+
+def _field(columns: object, name: str) -> Any:
+    """Column ``name`` of a mapping or of a table object (its attribute); None if absent."""
+    if isinstance(columns, Mapping):
+        return columns.get(name)
+    return getattr(columns, name, None)
+
+
+def _array(columns: object, name: str, shape: tuple[int, ...], *, integer: bool = False) -> np.ndarray:
+    """A required column as a finite float64 (or int64) array of ``shape`` (-1: any length)."""
+    value = _field(columns, name)
+    if value is None:
+        raise ValueError(f"column {name!r} is missing")
+    arr = np.asarray(value)
+    if arr.size == 0 and len(shape) > 1:
+        arr = arr.reshape((0, *shape[1:]))
+    if arr.ndim != len(shape) or any(want not in (-1, got) for want, got in zip(shape, arr.shape)):
+        raise ValueError(f"column {name!r} must have shape {shape}, got {arr.shape}")
+    if integer and arr.dtype.kind in "biu":
+        return arr.astype(np.int64)
+    arr = arr.astype(np.float64)  # raises ValueError for text that is not a number
+    bad = ~np.isfinite(arr) | ((arr != np.round(arr)) if integer else False)
+    if np.any(bad):
+        row = int(np.flatnonzero(bad.reshape(arr.shape[0], -1).any(axis=1))[0])
+        kind = "finite integers" if integer else "finite"
+        raise ValueError(f"column {name!r} must be {kind}; row {row} is {arr[row].tolist()}")
+    return arr.astype(np.int64) if integer else arr
+
+
+def _camera_column(columns: object, names: tuple[str, ...], n: int) -> list[str]:
+    camera = _field(columns, "camera")
+    if camera is None:
+        index = _array(columns, "camera_index", (n,), integer=True)
+        if np.any((index < 0) | (index >= len(names))):
+            raise ValueError(f"camera_index must lie in [0, {len(names)}), got {index.min()}..{index.max()}")
+        return np.asarray(names, dtype=object)[index].tolist()
+    camera = np.asarray(camera, dtype=np.str_)
+    if camera.shape != (n,):
+        raise ValueError(f"column 'camera' must have shape ({n},), got {camera.shape}")
+    unknown = sorted(set(np.unique(camera).tolist()) - set(names))
+    if unknown:
+        raise InputError(f"camera {unknown[0]!r} is not in the rig; the rig has {', '.join(map(repr, names))}")
+    return camera.tolist()
+
+
+def write_detections(path: PathLike, columns: object, rig: Rig) -> None:
+    """Write a detections.csv atomically, rows in the given order.
+
+    Parameters
+    ----------
+    columns : mapping or table object (e.g. ``scenarios.DetectionTable``) with
+        ``frame`` (D,), ``time_s`` (D,) s, ``camera`` (D,) str or ``camera_index`` (D,)
+        rig order, ``centers_px`` (D, 2), ``sizes_px`` (D, 2) px, ``scores`` (D,);
+        optional ``class_id`` (written as ``class``) and ``truth_id`` (D,) int.
+    rig : the cameras the names refer to (``rig.names``).
+    """
+    names = tuple(rig.names)
+    for name in names:
+        if any(ch in name for ch in ',"\r\n'):
+            raise InputError(f"camera name {name!r} cannot go into a CSV field unquoted")
+    frame = _array(columns, "frame", (-1,), integer=True)
+    n = frame.shape[0]
+    time_s = _array(columns, "time_s", (n,))
+    camera = _camera_column(columns, names, n)
+    centers = _array(columns, "centers_px", (n, 2))
+    sizes = _array(columns, "sizes_px", (n, 2))
+    scores = _array(columns, "scores", (n,))
+    if np.any(sizes < 0) or np.any((scores < 0) | (scores > 1)):
+        raise ValueError("sizes_px must be >= 0 and scores in [0, 1]")
+    header = list(DETECTION_COLUMNS)
+    row_format = ",".join(["%d", _FMT_TIME, "%s"] + [_FMT_PIXEL] * 4 + [_FMT_SCORE])
+    cols = [frame.tolist(), time_s.tolist(), camera, *centers.T.tolist(), *sizes.T.tolist(), scores.tolist()]
+    for column, key in (("class", "class_id"), ("truth_id", "truth_id")):
+        if _field(columns, key) is not None:
+            header.append(column)
+            row_format += ",%d"
+            cols.append(_array(columns, key, (n,), integer=True).tolist())
+    _atomic_write_text(path, ",".join(header) + "\n" + _format_rows(row_format + "\n", cols))
+
+
+def write_truth(path: PathLike, truth_columns: object) -> None:
+    """Write a truth.csv atomically, rows in the given order.
+
+    Parameters
+    ----------
+    truth_columns : mapping or table object (e.g. ``scenarios.TruthTable``) with
+        ``frame``, ``time_s`` (s), ``drone_id`` (T,), ``position`` (T, 3) m,
+        ``velocity`` (T, 3) m/s and optional ``visible_views`` (T,), written last.
+    """
+    frame = _array(truth_columns, "frame", (-1,), integer=True)
+    n = frame.shape[0]
+    time_s = _array(truth_columns, "time_s", (n,))
+    drone_id = _array(truth_columns, "drone_id", (n,), integer=True)
+    position = _array(truth_columns, "position", (n, 3))
+    velocity = _array(truth_columns, "velocity", (n, 3))
+    header = list(TRUTH_COLUMNS)
+    row_format = ",".join(["%d", _FMT_TIME, "%d"] + [_FMT_METRE] * 6)
+    cols = [frame.tolist(), time_s.tolist(), drone_id.tolist(), *position.T.tolist(), *velocity.T.tolist()]
+    if _field(truth_columns, "visible_views") is not None:
+        header.append("visible_views")
+        row_format += ",%d"
+        cols.append(_array(truth_columns, "visible_views", (n,), integer=True).tolist())
+    _atomic_write_text(path, ",".join(header) + "\n" + _format_rows(row_format + "\n", cols))
+
+
+class TracksWriter:
+    """Writes tracks.csv frame by frame, flushing after each frame.
+
+    The file is created (or truncated) at once, so a bad path fails before any
+    tracking; it is written in place rather than atomically so that an interrupted
+    run keeps every frame written so far.
+
+    Parameters
+    ----------
+    path : the output file.
+    with_covariance : add the six position covariance columns (m^2).
+
+    Raises
+    ------
+    InputError
+        The file cannot be opened or written (the message names the path and the
+        operating system's reason).
+
+    Examples
+    --------
+    >>> with TracksWriter(out_path) as writer:  # doctest: +SKIP
+    ...     for result in tracker.run(frames):
+    ...         writer.write_frame(result)
+    """
+
+    def __init__(self, path: PathLike, *, with_covariance: bool = True) -> None:
+        self.path = str(path)
+        self.with_covariance = with_covariance
+        self.rows_written = 0
+        self._last_frame: int | None = None
+        columns = TRACK_COLUMNS + (COVARIANCE_COLUMNS if with_covariance else ())
+        fields = ["%d", _FMT_TIME, "%d"] + [_FMT_METRE] * 6 + ["%s"] + ([_FMT_COV] * 6 if with_covariance else [])
+        self._row_format = ",".join(fields) + "\n"
+        try:
+            self._file = open(path, "w", encoding="utf-8", newline="")
+        except OSError as err:
+            raise located(f"cannot open for writing: {err.strerror or err}", path=path) from None
+        self._write(",".join(columns) + "\n")
+
+    def __enter__(self) -> "TracksWriter":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._file.closed
+
+    def close(self) -> None:
+        self._file.close()
+
+    def write_frame(self, result: FrameResult) -> None:
+        """Append the confirmed and coasting tracks of ``result``, sorted by track id."""
+        if self._last_frame is not None and result.frame <= self._last_frame:
+            raise ValueError(f"frames must increase: frame {result.frame} after {self._last_frame}")
+        self._last_frame = result.frame
+        keep = np.flatnonzero(result.reported())
+        keep = keep[np.argsort(result.track_ids[keep], kind="stable")]
+        status = np.asarray(result.status)[keep]
+        if np.any((status != TrackStatus.CONFIRMED) & (status != TrackStatus.COASTING)):
+            raise ValueError(f"unknown track status values {np.unique(status).tolist()}")
+        n = keep.size
+        states = np.asarray(result.states)[keep]
+        cols = [[result.frame] * n, [float(result.time_s)] * n, np.asarray(result.track_ids)[keep].tolist()]
+        cols += states.T.tolist()
+        cols.append(np.where(status == TrackStatus.CONFIRMED, "confirmed", "coasting").tolist())
+        if self.with_covariance:
+            P = np.asarray(result.covariances)[keep]
+            cols += [P[:, r, c].tolist() for r, c in _COVARIANCE_INDEX]
+        self._write(_format_rows(self._row_format, cols))
+        self.rows_written += n
+
+    def _write(self, text: str) -> None:
+        try:
+            self._file.write(text)
+            self._file.flush()
+        except OSError as err:
+            raise located(f"cannot write: {err.strerror or err}", path=self.path) from None
+
+
+# ----------------------------------------------------------------------------- JSON
+
+
+def _jsonable(obj: Any) -> Any:
+    """Plain JSON values: numpy scalars/arrays unwrapped, non-finite floats as None."""
+    if isinstance(obj, Mapping):
+        return {str(key): _jsonable(value) for key, value in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(value) for value in obj]
+    if isinstance(obj, np.generic):
+        return _jsonable(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None  # strict JSON has no NaN/Infinity; other tools choke on them
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    return obj
+
+
+def write_json_atomic(path: PathLike, obj: Any) -> None:
+    """Write ``obj`` as indented JSON atomically.
+
+    numpy scalars and arrays become numbers and lists; NaN and infinities become
+    ``null`` (strict JSON). Raises TypeError for values JSON cannot hold.
+    """
+    text = json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n"
+    _atomic_write_text(path, text)

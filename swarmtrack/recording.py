@@ -1,0 +1,158 @@
+"""A Rerun recording from the files of an earlier run (``swarmtrack view``), no re-tracking.
+
+Inputs are the public files (``shared/spec/formats.md``): the rig, tracks.csv and,
+optionally, detections.csv and truth.csv. What the files do not hold is shown as
+unknown rather than made up: detections are all drawn unassigned (grey), there are no
+triangulated measurements, NIS is NaN, and ellipsoids appear only when tracks.csv has
+the covariance columns. Lifecycle events are read off the rows: ``confirmed`` at a
+track's first row (tracks.csv starts at confirmation), ``coasting`` / ``reacquired`` at
+status changes, ``deleted`` at the first frame of the run after its last row.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+
+from swarmtrack import formats
+from swarmtrack.rerun_sink import RerunSink, check_rrd_path
+from tracker.types import STATE_DIM, FrameDetections, FrameResult, TrackEvent, TrackStatus
+
+PathLike = str | os.PathLike[str]
+_STATUS = {"confirmed": TrackStatus.CONFIRMED, "coasting": TrackStatus.COASTING}
+
+
+def build_recording_from_files(
+    rig: Any,
+    tracks: PathLike | Mapping[str, np.ndarray],
+    *,
+    detections: PathLike | Any | None = None,
+    truth: PathLike | Mapping[str, np.ndarray] | None = None,
+    path: PathLike,
+    trail_secs: float = 3.0,
+) -> Path:
+    """Write ``path`` (.rrd) from a run's files; returns the path written.
+
+    Parameters
+    ----------
+    rig : ``geometry.rig.Rig`` of the run.
+    tracks : tracks.csv path, or the dict of ``formats.read_tracks``.
+    detections : detections.csv path, or a ``formats.read_detections`` result.
+    truth : truth.csv path, or the dict of ``formats.read_truth``.
+    path : output .rrd; checked (``InputError``) before any file is read.
+    """
+    out = check_rrd_path(path)
+    tracks_table = formats.read_tracks(tracks) if isinstance(tracks, (str, os.PathLike)) else tracks
+    det = formats.read_detections(detections, rig) if isinstance(detections, (str, os.PathLike)) else detections
+    truth_table = formats.read_truth(truth) if isinstance(truth, (str, os.PathLike)) else truth
+    with RerunSink(rig, mode="file", path=out, truth=truth_table, trail_secs=trail_secs, live=False) as sink:
+        replay(sink, rig, tracks_table, detections=det)
+    return out
+
+
+def replay(sink: Any, rig: Any, tracks: Mapping[str, np.ndarray], *, detections: Any | None = None) -> int:
+    """Feed every frame of the files to ``sink`` (any ``TrackSink``); returns the frame count."""
+    det_frames = detections.frames(rig) if detections is not None else iter(())
+    n = 0
+    for det, result in merge_frames(frame_results_from_tracks(tracks), det_frames):
+        sink.log_frame(det, result)
+        n += 1
+    return n
+
+
+def frame_results_from_tracks(tracks: Mapping[str, np.ndarray]) -> Iterator[FrameResult]:
+    """One ``FrameResult`` per frame that has rows in tracks.csv, in frame order.
+
+    ``states`` from position and velocity; ``covariances`` (M, 6, 6) NaN except the
+    position block when the file has it; ``nis`` and ``time_since_update_s`` NaN
+    (not in the file); ``age_s`` since the track's first row.
+    """
+    frame = np.asarray(tracks["frame"], dtype=np.int64)
+    order = np.lexsort((np.asarray(tracks["track_id"]), frame))
+    frame = frame[order]
+    time_s = np.asarray(tracks["time_s"], dtype=np.float64)[order]
+    ids = np.asarray(tracks["track_id"], dtype=np.int64)[order]
+    states = np.hstack([np.asarray(tracks["position"])[order], np.asarray(tracks["velocity"])[order]]).reshape(-1, STATE_DIM)
+    status = np.array([_STATUS[str(s)] for s in np.asarray(tracks["status"])[order]], dtype=np.int8)
+    cov = np.full((ids.size, STATE_DIM, STATE_DIM), np.nan)
+    if "covariance" in tracks:
+        cov[:, :3, :3] = np.asarray(tracks["covariance"])[order]
+    first_time = _first_time_per_track(ids, time_s)
+    events = _events_by_frame(frame, time_s, ids, status)
+    starts = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]]) if frame.size else np.zeros(0, int)
+    for lo, hi in zip(starts, np.r_[starts[1:], frame.size]):
+        m = hi - lo
+        yield FrameResult(
+            frame=int(frame[lo]),
+            time_s=float(time_s[lo]),
+            track_ids=ids[lo:hi],
+            status=status[lo:hi],
+            states=states[lo:hi],
+            covariances=cov[lo:hi],
+            age_s=time_s[lo:hi] - first_time[lo:hi],
+            time_since_update_s=np.full(m, np.nan),
+            nis=np.full(m, np.nan),
+            nis_dof=np.zeros(m, dtype=np.int64),
+            camera_masks=np.zeros(m, dtype=np.int64),
+            events=tuple(events.get(int(frame[lo]), ())),
+        )
+
+
+def _first_time_per_track(ids: np.ndarray, time_s: np.ndarray) -> np.ndarray:
+    """(R,) time of each row's track's first row (rows sorted by frame)."""
+    unique, first_row, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    return time_s[first_row][inverse]
+
+
+def _events_by_frame(frame: np.ndarray, time_s: np.ndarray, ids: np.ndarray, status: np.ndarray) -> dict[int, list[TrackEvent]]:
+    """Lifecycle events implied by the rows (frame-sorted): see the module docstring."""
+    by_track = np.lexsort((frame, ids))
+    f, t, i, s = frame[by_track], time_s[by_track], ids[by_track], status[by_track]
+    first = np.r_[True, i[1:] != i[:-1]] if i.size else np.zeros(0, bool)
+    last = np.r_[i[1:] != i[:-1], True] if i.size else np.zeros(0, bool)
+    prev = np.r_[-1, s[:-1]] if s.size else s
+    events: dict[int, list[TrackEvent]] = {}
+
+    def add(rows: np.ndarray, kind: str, reason: str) -> None:
+        for r in rows:
+            events.setdefault(int(f[r]), []).append(TrackEvent(float(t[r]), int(f[r]), int(i[r]), kind, reason))
+
+    add(np.flatnonzero(first), "confirmed", "first row in tracks.csv")
+    add(np.flatnonzero(~first & (s == TrackStatus.COASTING) & (prev == TrackStatus.CONFIRMED)), "coasting", "status coasting")
+    add(np.flatnonzero(~first & (s == TrackStatus.CONFIRMED) & (prev == TrackStatus.COASTING)), "reacquired", "status confirmed")
+    run_frames, run_first = np.unique(frame, return_index=True)
+    for r in np.flatnonzero(last):
+        k = np.searchsorted(run_frames, f[r], side="right")
+        if k < run_frames.size:  # the run went on without this track
+            nf = int(run_frames[k])
+            events.setdefault(nf, []).append(TrackEvent(float(time_s[run_first[k]]), nf, int(i[r]), "deleted", "no more rows in tracks.csv"))
+    for evs in events.values():
+        evs.sort(key=lambda e: (e.track_id, e.kind))
+    return events
+
+
+def merge_frames(results: Iterator[FrameResult], detections: Iterator[FrameDetections]) -> Iterator[tuple[FrameDetections, FrameResult]]:
+    """Pair results and detections by frame; a frame in only one of them gets an empty other."""
+    res, det = next(results, None), next(detections, None)
+    while res is not None or det is not None:
+        if det is None or (res is not None and res.frame < det.frame):
+            yield FrameDetections(res.frame, res.time_s, {}), res
+            res = next(results, None)
+        elif res is None or det.frame < res.frame:
+            yield det, empty_result(det.frame, det.time_s)
+            det = next(detections, None)
+        else:
+            yield det, res
+            res, det = next(results, None), next(detections, None)
+
+
+def empty_result(frame: int, time_s: float) -> FrameResult:
+    """A frame with no tracks."""
+    z = np.zeros(0)
+    return FrameResult(
+        frame, time_s, np.zeros(0, np.int64), np.zeros(0, np.int8), np.zeros((0, STATE_DIM)),
+        np.zeros((0, STATE_DIM, STATE_DIM)), z, z, z, np.zeros(0, np.int64), np.zeros(0, np.int64),
+    )

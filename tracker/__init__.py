@@ -1,0 +1,1 @@
+"""Multi-drone 3D tracking: cross-view and temporal association, Kalman filters, lifecycle."""

@@ -1,0 +1,162 @@
+"""Gating and optimal assignment (Hungarian) on sparse candidate pairs.
+
+The assignment step is total: empty sides, NaN/inf costs and rows with no admissible
+column are handled here, before ``scipy.optimize.linear_sum_assignment`` sees them. Large
+problems are never solved densely: pairs whose row and column have no other candidate are
+matched directly, the rest are split into connected components of the gating graph and
+each component is solved on its own (a 1000-drone swarm gives ~1000 tiny problems, not
+one 1000 × 1000 matrix).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+_DENSE_LIMIT = 4096  # entries; smaller leftover problems are solved as one matrix
+_SMALL_DENSE = 1024  # entries; whole problems this small skip the sparse bookkeeping
+
+
+def assign(
+    rows: np.ndarray,
+    cols: np.ndarray,
+    costs: np.ndarray,
+    *,
+    miss_cost: float,
+    shape: tuple[int, int] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum-cost one-to-one matching over candidate pairs ``(rows[k], cols[k])``.
+
+    A row may stay unmatched at ``miss_cost``; pairs costing ``miss_cost`` or more, and
+    non-finite costs, are never chosen. ``shape`` (rows × columns of the whole problem),
+    when given and small, lets the solver skip the sparse bookkeeping. Minimises ``Σ cost(matched) + miss_cost × unmatched rows``.
+
+    Returns
+    -------
+    (matched_rows, matched_cols) : int64 arrays of equal length, sorted by row.
+
+    >>> assign(np.array([0, 0, 1]), np.array([0, 1, 0]), np.array([1.0, 2.0, 1.5]), miss_cost=10.0)
+    (array([0, 1]), array([1, 0]))
+    >>> assign(np.array([], int), np.array([], int), np.array([]), miss_cost=1.0)
+    (array([], dtype=int64), array([], dtype=int64))
+    """
+    rows = np.asarray(rows, dtype=np.int64)
+    cols = np.asarray(cols, dtype=np.int64)
+    costs = np.asarray(costs, dtype=float)
+    if not (rows.shape == cols.shape == costs.shape and rows.ndim == 1):
+        raise ValueError(f"rows, cols, costs must be 1-D of equal length, got {rows.shape}, {cols.shape}, {costs.shape}")
+    keep = np.isfinite(costs) & (costs < miss_cost)
+    rows, cols, gains = rows[keep], cols[keep], costs[keep] - miss_cost  # gains < 0
+    if rows.size == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty.copy()
+    if shape is not None and shape[0] * shape[1] <= _SMALL_DENSE:
+        r, c = _solve_dense(rows, cols, gains, shape[0], shape[1], np.arange(shape[0]), np.arange(shape[1]))
+        order = np.argsort(r, kind="stable")
+        return r[order].astype(np.int64), c[order].astype(np.int64)
+    # Rows and columns with a single candidate that is also the other side's single one.
+    _, row_inv, row_deg = np.unique(rows, return_inverse=True, return_counts=True)
+    _, col_inv, col_deg = np.unique(cols, return_inverse=True, return_counts=True)
+    lone = (row_deg[row_inv] == 1) & (col_deg[col_inv] == 1)
+    out_r, out_c = [rows[lone]], [cols[lone]]
+    rows, cols, gains = rows[~lone], cols[~lone], gains[~lone]
+    if rows.size:
+        for r, c in _solve_components(rows, cols, gains):
+            out_r.append(r)
+            out_c.append(c)
+    matched_r = np.concatenate(out_r)
+    matched_c = np.concatenate(out_c)
+    order = np.argsort(matched_r, kind="stable")
+    return matched_r[order], matched_c[order]
+
+
+def _solve_components(rows: np.ndarray, cols: np.ndarray, gains: np.ndarray):
+    """Yield matched (rows, cols) per connected component of the candidate graph."""
+    row_ids, r_local = np.unique(rows, return_inverse=True)
+    col_ids, c_local = np.unique(cols, return_inverse=True)
+    n_r, n_c = row_ids.size, col_ids.size
+    if n_r * n_c <= _DENSE_LIMIT:
+        yield _solve_dense(r_local, c_local, gains, n_r, n_c, row_ids, col_ids)
+        return
+    graph = coo_matrix((np.ones(rows.size), (r_local, n_r + c_local)), shape=(n_r + n_c, n_r + n_c))
+    _, labels = connected_components(graph, directed=False)
+    pair_label = labels[r_local]
+    order = np.argsort(pair_label, kind="stable")
+    bounds = np.flatnonzero(np.diff(pair_label[order])) + 1
+    for idx in np.split(order, bounds):
+        rr, cc, gg = r_local[idx], c_local[idx], gains[idx]
+        ur, lr = np.unique(rr, return_inverse=True)
+        uc, lc = np.unique(cc, return_inverse=True)
+        yield _solve_dense(lr, lc, gg, ur.size, uc.size, row_ids[ur], col_ids[uc])
+
+
+def _solve_dense(r_local, c_local, gains, n_r, n_c, row_ids, col_ids):
+    matrix = np.zeros((n_r, n_c))  # 0 = "not matched": every real pair has a negative gain
+    np.minimum.at(matrix, (r_local, c_local), gains)
+    ri, ci = linear_sum_assignment(matrix)
+    chosen = matrix[ri, ci] < 0.0
+    return row_ids[ri[chosen]], col_ids[ci[chosen]]
+
+
+def gate_pairs_mahalanobis(
+    predicted_px: np.ndarray,
+    S_inv: np.ndarray,
+    gate_radius_px: np.ndarray,
+    detections_px: np.ndarray,
+    *,
+    gate_chi2: float,
+    row_group: np.ndarray | None = None,
+    col_group: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Candidate (row, detection) pairs whose squared Mahalanobis distance is below the gate.
+
+    Parameters
+    ----------
+    predicted_px : (T, 2) predicted measurement per row (pixels).
+    S_inv : (T, 2, 2) inverse innovation covariance per row (1/px²).
+    gate_radius_px : (T,) Euclidean radius that contains each row's gate ellipse
+        (``sqrt(gate_chi2 · λmax(S))``); rows with a non-finite radius are excluded.
+    detections_px : (D, 2) detections (pixels), finite.
+    row_group, col_group : optional (T,) and (D,) integer labels (e.g. the camera): only
+        pairs of equal label are candidates, so several images are gated in one call.
+
+    Returns
+    -------
+    (row_idx, det_idx, d2) for every pair with ``d2 < gate_chi2``.
+    """
+    T, D = predicted_px.shape[0], detections_px.shape[0]
+    if T == 0 or D == 0:
+        e = np.zeros(0, dtype=np.int64)
+        return e, e.copy(), np.zeros(0)
+    if row_group is None:
+        row_group, col_group = np.zeros(T, np.int64), np.zeros(D, np.int64)
+    if T * D <= _DENSE_LIMIT:
+        ti, di = np.nonzero(np.isfinite(gate_radius_px)[:, None] & (row_group[:, None] == col_group[None, :]))
+    else:
+        ti, di = _tree_candidates(predicted_px, gate_radius_px, detections_px, row_group, col_group)
+    nu = detections_px[di] - predicted_px[ti]
+    d2 = np.einsum("ki,kij,kj->k", nu, S_inv[ti], nu)
+    ok = d2 < gate_chi2
+    return ti[ok], di[ok], d2[ok]
+
+
+def _tree_candidates(predicted_px, radius, detections_px, row_group, col_group):
+    """Pairs within each row's radius, from one k-d tree per group of detections."""
+    out_t, out_d = [], []
+    for g in np.unique(col_group):
+        cols = np.flatnonzero(col_group == g)
+        rows = np.flatnonzero((row_group == g) & np.isfinite(radius))
+        if rows.size == 0:
+            continue
+        tree = cKDTree(detections_px[cols])
+        hits = tree.query_ball_point(predicted_px[rows], radius[rows])
+        counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
+        out_t.append(np.repeat(rows, counts))
+        out_d.append(cols[np.fromiter((j for h in hits for j in h), dtype=np.int64, count=int(counts.sum()))])
+    if not out_t:
+        e = np.zeros(0, dtype=np.int64)
+        return e, e.copy()
+    return np.concatenate(out_t), np.concatenate(out_d)

@@ -1,0 +1,75 @@
+"""Tracker configuration: one frozen, validated value with units in the field names."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from scipy.stats import chi2
+
+from geometry.errors import InputError
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Settings of ``MultiDroneTracker``.
+
+    Attributes
+    ----------
+    pixel_sigma_px : std of a detection centre per image axis (px).
+    accel_std_mps2 : white-noise acceleration std per axis of the motion model (m/s²).
+    gate_prob : probability mass inside the association gates (chi-square quantile).
+    init_speed_std_mps : prior std of each velocity component of a new track (m/s).
+    confirm_hits, confirm_window : a tentative track is confirmed after ``confirm_hits``
+        stereo hits (frames updated by ≥ 2 cameras) within its first ``confirm_window`` frames.
+    max_coast_secs : a confirmed track with no update for longer is retired.
+    tentative_max_coast_secs : same for tentative tracks.
+    reacquire_secs : retired tracks stay re-acquirable (their ID handed to a new track that
+        starts where they are predicted) for this long.
+    min_range_m, max_range_m : admissible range of new tracks from the rig centre.
+    iekf_iterations : relinearisations of the image-space update (1 = plain EKF).
+    epipolar_gate_sigmas : leftover stereo pairs must lie within this many pixel sigmas
+        of each other's epipolar line.
+    """
+
+    pixel_sigma_px: float = 1.0
+    accel_std_mps2: float = 3.0
+    gate_prob: float = 0.9999
+    init_speed_std_mps: float = 4.0
+    confirm_hits: int = 3
+    confirm_window: int = 5
+    max_coast_secs: float = 1.0
+    tentative_max_coast_secs: float = 0.15
+    reacquire_secs: float = 5.0
+    reacquire_max_dist_m: float = 3.0
+    min_range_m: float = 0.3
+    max_range_m: float = 1000.0
+    iekf_iterations: int = 2
+    epipolar_gate_sigmas: float = 4.0
+
+    def __post_init__(self) -> None:
+        positive = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "max_coast_secs",
+                    "max_range_m", "epipolar_gate_sigmas", "reacquire_max_dist_m")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and value != value:
+                raise InputError(f"tracker config {f.name}: must be a number, got nan")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise InputError(f"tracker config {name}: must be > 0, got {getattr(self, name)}")
+        if not 0.0 < self.gate_prob < 1.0:
+            raise InputError(f"tracker config gate_prob: must be in (0, 1), got {self.gate_prob}")
+        if not 1 <= self.confirm_hits <= self.confirm_window <= 32:
+            raise InputError(
+                f"tracker config confirm_hits/confirm_window: need 1 <= hits <= window <= 32, "
+                f"got {self.confirm_hits}/{self.confirm_window}")
+        if self.iekf_iterations < 1:
+            raise InputError(f"tracker config iekf_iterations: must be >= 1, got {self.iekf_iterations}")
+        for name in ("tentative_max_coast_secs", "reacquire_secs", "min_range_m"):
+            if getattr(self, name) < 0:
+                raise InputError(f"tracker config {name}: must be >= 0, got {getattr(self, name)}")
+        if self.min_range_m >= self.max_range_m:
+            raise InputError(f"tracker config min_range_m: must be < max_range_m ({self.max_range_m}), got {self.min_range_m}")
+
+    def gate_chi2(self, dof: int) -> float:
+        """Chi-square gate for a ``dof``-dimensional innovation at ``gate_prob``."""
+        return float(chi2.ppf(self.gate_prob, dof))

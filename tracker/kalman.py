@@ -1,0 +1,129 @@
+"""Kalman filter steps as pure functions, batched over tracks.
+
+Shapes: states ``x (N, n)``, covariances ``P (N, n, n)``, measurements ``z (N, m)``,
+measurement Jacobians ``H (N, m, n)``, measurement noise ``R (m, m)`` or ``(N, m, m)``.
+The update uses the Joseph form ``P = (I - KH) P (I - KH)' + K R K'`` so the covariance
+stays symmetric positive definite under round-off (the short form ``(I - KH) P`` does not).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def symmetrize(P: np.ndarray) -> np.ndarray:
+    """Return ``(P + P') / 2`` over the last two axes."""
+    return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Predict a batch: ``x = F x``, ``P = F P F' + Q``."""
+    x_new = x @ F.T
+    P_new = F @ P @ F.T + Q
+    return x_new, symmetrize(P_new)
+
+
+def innovation_covariance(P: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """``S = H P H' + R``, shape (N, m, m)."""
+    return symmetrize(H @ P @ np.swapaxes(H, -1, -2) + R)
+
+
+def update(
+    x: np.ndarray,
+    P: np.ndarray,
+    innovation: np.ndarray,
+    H: np.ndarray,
+    R: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Linear(ised) update of a batch given the innovation ``y = z - h(x)``.
+
+    Returns the posterior states, Joseph-form covariances and the normalised innovation
+    squared ``NIS = y' S⁻¹ y`` per track (shape (N,)). A measurement row of ``H`` that is
+    all zero with a zero innovation carries no information and changes nothing (its block
+    of ``S`` decouples): batches may mix tracks seen by different subsets of cameras.
+    """
+    Ht = np.swapaxes(H, -1, -2)
+    S = innovation_covariance(P, H, R)
+    S_inv = symmetrize(np.linalg.inv(S))  # m ≤ 2 × cameras: tiny SPD blocks
+    K = P @ Ht @ S_inv  # K = P H' S⁻¹
+    x_new = x + np.einsum("nij,nj->ni", K, innovation)
+    I_KH = np.eye(x.shape[-1]) - K @ H
+    P_new = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
+    nis = np.einsum("ni,nij,nj->n", innovation, S_inv, innovation)
+    return x_new, symmetrize(P_new), nis
+
+
+def iterated_update(
+    x: np.ndarray,
+    P: np.ndarray,
+    z: np.ndarray,
+    measure,
+    R: np.ndarray,
+    *,
+    valid: np.ndarray | None = None,
+    first: tuple[np.ndarray, np.ndarray] | None = None,
+    iterations: int = 2,
+    relin_tol: float = 5.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Iterated extended Kalman update (Bell & Cathey 1993) for a measurement of position.
+
+    Parameters
+    ----------
+    x, P : (N, n), (N, n, n) predicted states and covariances; position is ``x[:, :3]``.
+    z : (N, m) measurements; entries where ``valid`` is False are ignored.
+    measure : ``measure(positions (K, 3), rows (K,)) -> (h (K, m), J (K, m, 3))``, the
+        predicted measurement of the given track rows and its Jacobian w.r.t. position.
+    R : (m, m) measurement noise (block diagonal between invalid and valid entries).
+    valid : (N, m) bool, which measurement entries exist (default: all).
+    first : optional precomputed ``measure`` at the prediction (saves one evaluation).
+    iterations : linearisations (1 = plain EKF). Rows whose step changes the predicted
+        measurement by less than ``relin_tol`` are not relinearised again.
+
+    Returns
+    -------
+    (x, P, nis): posterior; NIS of the first linearisation (at the prediction), the
+    quantity chi-square gates and consistency checks use.
+    """
+    N, n = x.shape
+    rows = np.arange(N)
+    h0, J0 = first if first is not None else measure(x[:, :3], rows)
+    if valid is not None:
+        J0 = np.where(valid[..., None], J0, 0.0)
+    x_post, P_post, nis = update(x, P, _masked(z - h0, valid), _position_jacobian(J0, n), R)
+    redo = np.flatnonzero(_relinearise_needed(x[:, :3], x_post[:, :3], J0, relin_tol))
+    for _ in range(max(1, iterations) - 1):
+        if redo.size == 0:
+            break
+        x_i = x_post[redo]
+        h, J = measure(x_i[:, :3], redo)
+        v = None if valid is None else valid[redo]
+        if v is not None:
+            J = np.where(v[..., None], J, 0.0)
+        Hi = _position_jacobian(J, n)
+        # y = z - h(x_i) - H (x_pred - x_i): the Gauss-Newton step written as a KF update.
+        y = _masked(z[redo] - h, v) - np.einsum("nij,nj->ni", Hi, x[redo] - x_i)
+        x_new, P_new, _ = update(x[redo], P[redo], y, Hi, R)
+        moved = _relinearise_needed(x_i[:, :3], x_new[:, :3], J, relin_tol)
+        x_post[redo], P_post[redo] = x_new, P_new
+        redo = redo[moved]
+    return x_post, P_post, nis
+
+
+def _masked(y: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
+    return y if valid is None else np.where(valid, y, 0.0)
+
+
+def _relinearise_needed(before: np.ndarray, after: np.ndarray, J: np.ndarray, tol_px: float) -> np.ndarray:
+    """True where the step changes the predicted measurement's Jacobian noticeably.
+
+    The second-order term of a projection over a step δ is about |J δ|²/(2 · scale); we
+    use the first-order pixel change ``|J δ|`` against ``tol_px`` as a cheap proxy.
+    """
+    delta_px = np.einsum("nij,nj->ni", J, after - before)
+    return np.max(np.abs(delta_px), axis=1) > tol_px
+
+
+def _position_jacobian(J_pos: np.ndarray, n: int) -> np.ndarray:
+    H = np.zeros(J_pos.shape[:-1] + (n,))
+    H[..., :3] = J_pos
+    return H

@@ -1,0 +1,440 @@
+"""``MultiDroneTracker``: the one stateful class of the tracker.
+
+Per frame (time from the frame's timestamp, never its index):
+
+1. predict every track to the frame time (constant velocity, white-noise acceleration);
+2. per camera that delivered this frame, project the predictions into the image and assign
+   detections to tracks by Hungarian assignment on gated Mahalanobis distance (chi-square
+   gate), confirmed tracks before tentative ones;
+3. update each track in image space with the detections of every camera it got (iterated
+   EKF on the stacked pixel measurements): one camera is enough to keep a track alive;
+4. lifecycle: tentative → confirmed after M stereo hits in the first N frames; confirmed →
+   coasting when unobserved → retired after ``max_coast_secs``; retired tracks stay
+   re-acquirable for ``reacquire_secs``;
+5. leftover detections are matched across views (epipolar Hungarian) and triangulated into
+   tentative tracks, unless an existing track already explains them.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable, Iterator
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from geometry.errors import InputError
+from geometry.rig import Rig
+from geometry.triangulation import triangulate
+from tracker import kalman
+from tracker.association import assign, gate_pairs_mahalanobis
+from tracker.config import TrackerConfig
+from tracker.motion import cv_process_noise, cv_transition
+from tracker.track_table import TrackTable
+from tracker.types import CameraDetections, FrameDetections, FrameResult, TrackEvent, TrackStatus
+from tracker.views import LeftoverMatcher
+
+_VISIBLE_MARGIN_PX = 20.0  # predictions this far outside the image may still match a detection
+_MIN_DEPTH_M = 0.05
+
+
+class MultiDroneTracker:
+    """Tracks many drones in 3D from per-camera 2D detections of a calibrated rig.
+
+    >>> # tracker = MultiDroneTracker(rig, TrackerConfig()); result = tracker.step(frame)
+    """
+
+    def __init__(self, rig: Rig, config: TrackerConfig | None = None, *, report_measurements: bool = False) -> None:
+        self.rig = rig
+        self.config = config or TrackerConfig()
+        self._cameras = tuple(rig.cameras)
+        self._names = tuple(rig.names)
+        self._report_measurements = report_measurements
+        cfg = self.config
+        self._gate2 = cfg.gate_chi2(2)
+        self._gate3 = cfg.gate_chi2(3)
+        self._gate6 = cfg.gate_chi2(6)
+        self._R_px = np.eye(2) * cfg.pixel_sigma_px**2
+        self._matcher = LeftoverMatcher(
+            self._cameras, pixel_sigma_px=cfg.pixel_sigma_px, gate_sigmas=cfg.epipolar_gate_sigmas,
+            min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m,
+        )
+        self._tracks = TrackTable.empty()
+        self._dormant = TrackTable.empty()  # retired confirmed tracks, state at last_update_s
+        self._next_id = 1
+        self._time: float | None = None
+        self._frame: int | None = None
+        self._alive_rows = np.zeros(0, np.int64)
+
+    # ------------------------------------------------------------------ public API
+    def run(self, frames: Iterable[FrameDetections]) -> Iterator[FrameResult]:
+        """Track a whole sequence, yielding one result per input frame."""
+        for frame in frames:
+            yield self.step(frame)
+
+    def step(self, frame: FrameDetections) -> FrameResult:
+        """Advance to ``frame.time_s`` and process the frame's detections."""
+        t = float(frame.time_s)
+        self._advance_time(frame.frame, t)
+        views = self._views(frame)
+        events: list[TrackEvent] = []
+        track_dets, projections = self._associate(views)
+        nis, nis_dof, masks = self._update(track_dets, views, projections)
+        ids_assigned = self._tracks.ids.copy()
+        events += self._lifecycle(frame.frame, t, masks)
+        alive = self._alive_rows
+        assignments = self._assignment_map(views, track_dets, ids_assigned, alive)
+        leftovers = self._leftovers(views, track_dets)
+        candidates, n_new = self._spawn(frame.frame, t, leftovers, views, events, assignments)
+        nis = np.concatenate([nis[alive], np.full(n_new, np.nan)])
+        nis_dof = np.concatenate([nis_dof[alive], np.zeros(n_new, np.int64)])
+        masks = np.concatenate([masks[alive], np.zeros(n_new, np.int64)])
+        measurements = self._measurements(views, track_dets, candidates) if self._report_measurements else np.zeros((0, 3))
+        tr = self._tracks
+        return FrameResult(
+            frame=frame.frame, time_s=t, track_ids=_readonly(tr.ids), status=_readonly(tr.status), states=_readonly(tr.x),
+            covariances=_readonly(tr.P), age_s=t - tr.born_s, time_since_update_s=t - tr.last_update_s,
+            nis=nis, nis_dof=nis_dof, camera_masks=masks, assignments=assignments,
+            measurements_world=measurements, events=tuple(events),
+        )
+
+    # ------------------------------------------------------------------ steps
+    def _advance_time(self, frame: int, t: float) -> None:
+        if not np.isfinite(t):
+            raise InputError(f"frame {frame}: time must be finite, got {t}")
+        if self._time is not None and t < self._time:
+            raise InputError(f"frame {frame}: time {t:.6f} s is before the previous frame's {self._time:.6f} s")
+        dt = 0.0 if self._time is None else t - self._time
+        if dt > 0 and len(self._tracks):
+            F = cv_transition(dt)
+            Q = cv_process_noise(dt, self.config.accel_std_mps2)
+            x, P = kalman.predict(self._tracks.x, self._tracks.P, F, Q)
+            self._tracks = self._tracks.with_(x=x, P=P)
+        self._time, self._frame = t, frame
+
+    def _views(self, frame: FrameDetections) -> list[tuple[int, CameraDetections, np.ndarray]]:
+        """(camera index, detections, ideal pixels) for each camera that delivered this frame."""
+        out = []
+        for name, dets in frame.views.items():
+            try:
+                v = self.rig.index(name)
+            except (KeyError, InputError) as err:
+                raise InputError(f"frame {frame.frame}: unknown camera {name!r}; the rig has {list(self._names)}") from err
+            out.append((v, dets, self._cameras[v].undistort(dets.centers_px)))
+        out.sort(key=lambda item: item[0])
+        return out
+
+    def _associate(self, views) -> tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
+        """(N, V) index of the detection each track got from each view (-1: none), and the
+        predicted ideal pixels and Jacobians ``{view: ((N, 2), (N, 2, 3))}`` computed on the way."""
+        tr = self._tracks
+        N = len(tr)
+        track_dets = np.full((N, len(self._cameras)), -1, dtype=np.int64)
+        projections: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        if N == 0:
+            return track_dets, projections
+        seen = [(v, ideal) for v, dets, ideal in views if len(dets)]
+        if not seen:
+            return track_dets, projections
+        # All images at once: rows are (view, track) pairs, columns all detections of the frame.
+        P_pos = tr.P[:, :3, :3]
+        uv_rows, S_rows, inside_rows = [], [], []
+        for v, _ in seen:
+            cam = self._cameras[v]
+            uv, J, depth = cam.project_ideal_jacobian(tr.x[:, :3])
+            projections[v] = (uv, J)
+            uv_rows.append(uv)
+            S_rows.append(J @ P_pos @ np.swapaxes(J, 1, 2))
+            inside_rows.append((depth > _MIN_DEPTH_M) & _in_image(uv, cam.width, cam.height, _VISIBLE_MARGIN_PX))
+        uv = np.concatenate(uv_rows)
+        S_inv, logdet, lam_max = _inverse_2x2(np.concatenate(S_rows) + self._R_px)
+        inside = np.concatenate(inside_rows)
+        radius = np.where(inside, np.sqrt(self._gate2 * lam_max), np.nan)
+        dets_px = np.concatenate([ideal for _, ideal in seen])
+        det_view = np.repeat(np.arange(len(seen)), [len(ideal) for _, ideal in seen])
+        det_offset = np.concatenate([[0], np.cumsum([len(ideal) for _, ideal in seen])])
+        row_view = np.repeat(np.arange(len(seen)), N)
+        ri, di, d2 = gate_pairs_mahalanobis(uv, S_inv, radius, dets_px, gate_chi2=self._gate2,
+                                            row_group=row_view, col_group=det_view)
+        # Confirmed tracks outbid tentative ones: a penalty of one gate width.
+        tentative = np.tile(tr.status == TrackStatus.TENTATIVE, len(seen))
+        cost = d2 + logdet[ri] + self._gate2 * tentative[ri]
+        miss = 2.0 * self._gate2 + (float(logdet[inside].max()) if np.any(inside) else 0.0) + 1.0
+        mr, md = assign(ri, di, cost, miss_cost=miss, shape=(uv.shape[0], dets_px.shape[0]))
+        view_local = mr // N
+        for k, (v, _) in enumerate(seen):
+            sel = view_local == k
+            track_dets[mr[sel] % N, v] = md[sel] - det_offset[k]
+        return track_dets, projections
+        tentative = tr.status == TrackStatus.TENTATIVE
+        P_pos = tr.P[:, :3, :3]
+        for v, dets, ideal in views:
+            if len(dets) == 0:
+                continue
+            cam = self._cameras[v]
+            uv, J, depth = cam.project_ideal_jacobian(tr.x[:, :3])
+            projections[v] = (uv, J)
+            S = J @ P_pos @ np.swapaxes(J, 1, 2) + self._R_px
+            S_inv, logdet, lam_max = _inverse_2x2(S)
+            inside = (depth > _MIN_DEPTH_M) & _in_image(uv, cam.width, cam.height, _VISIBLE_MARGIN_PX)
+            radius = np.where(inside, np.sqrt(self._gate2 * lam_max), np.nan)
+            ti, di, d2 = gate_pairs_mahalanobis(uv, S_inv, radius, ideal, gate_chi2=self._gate2)
+            # Confirmed tracks outbid tentative ones: a penalty of one gate width.
+            cost = d2 + logdet[ti] + self._gate2 * tentative[ti]
+            miss = 2.0 * self._gate2 + (float(logdet[inside].max()) if np.any(inside) else 0.0) + 1.0
+            mt, md = assign(ti, di, cost, miss_cost=miss, shape=(N, len(dets)))
+            track_dets[mt, v] = md
+        return track_dets, projections
+
+    def _update(self, track_dets: np.ndarray, views, projections) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Image-space update of every track that got detections; returns NIS, its dof, camera masks.
+
+        One batched iterated-EKF update over all updated tracks: the measurement stacks the
+        pixels of every camera that assigned anything this frame, and the cameras a track
+        did not get a detection from are masked out (zero Jacobian rows, zero innovation).
+        """
+        N, V = track_dets.shape
+        nis = np.full(N, np.nan)
+        dof = np.zeros(N, np.int64)
+        got = track_dets >= 0
+        masks = (got * (1 << np.arange(V, dtype=np.int64))).sum(axis=1) if N else np.zeros(0, np.int64)
+        rows = np.flatnonzero(masks)
+        if rows.size == 0:
+            return nis, dof, masks
+        cams = [v for v in range(V) if got[:, v].any()]
+        ideal_by_view = {v: ideal for v, _, ideal in views}
+        z = np.zeros((rows.size, 2 * len(cams)))
+        valid = np.repeat(got[np.ix_(rows, cams)], 2, axis=1)
+        for k, v in enumerate(cams):
+            hit = got[rows, v]
+            z[hit, 2 * k:2 * k + 2] = ideal_by_view[v][track_dets[rows[hit], v]]
+        first = (np.concatenate([projections[v][0][rows] for v in cams], axis=1),
+                 np.concatenate([projections[v][1][rows] for v in cams], axis=1))
+        measure = _stacked_projection([self._cameras[v] for v in cams])
+        R = np.eye(2 * len(cams)) * self.config.pixel_sigma_px**2
+        x, P = self._tracks.x.copy(), self._tracks.P.copy()
+        x[rows], P[rows], nis[rows] = kalman.iterated_update(
+            x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations)
+        dof[rows] = valid.sum(axis=1)
+        self._tracks = self._tracks.with_(x=x, P=P)
+        return nis, dof, masks
+
+    def _lifecycle(self, frame: int, t: float, masks: np.ndarray) -> list[TrackEvent]:
+        cfg = self.config
+        tr = self._tracks
+        events: list[TrackEvent] = []
+        updated = masks > 0
+        stereo = _popcount(masks) >= 2
+        window = (1 << cfg.confirm_window) - 1
+        hits = ((tr.hits << 1) | stereo) & window
+        n_frames = tr.n_frames + 1
+        last = np.where(updated, t, tr.last_update_s)
+        status = tr.status.copy()
+        tentative = status == TrackStatus.TENTATIVE
+        confirm = tentative & (_popcount(hits) >= cfg.confirm_hits)
+        since = t - last
+        drop_tentative = tentative & ~confirm & ((n_frames >= cfg.confirm_window) | (since > cfg.tentative_max_coast_secs))
+        was_confirmed = status == TrackStatus.CONFIRMED
+        confirmed_like = ~tentative | confirm
+        status[confirmed_like & updated] = TrackStatus.CONFIRMED
+        status[confirmed_like & ~updated] = TrackStatus.COASTING
+        retire = confirmed_like & (since > cfg.max_coast_secs)
+        for i in np.flatnonzero(was_confirmed & ~updated & ~retire):
+            events.append(TrackEvent(t, frame, int(tr.ids[i]), "coasting", "no detection in any camera"))
+        for i in np.flatnonzero(drop_tentative):
+            why = "not confirmed in time" if since[i] <= cfg.tentative_max_coast_secs else "lost before confirmation"
+            events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted", why))
+        tr = tr.with_(status=status, hits=hits, n_frames=n_frames, last_update_s=last)
+        if retire.any():
+            self._retire(tr.select(retire), t, frame, events)
+        alive = ~(drop_tentative | retire)
+        self._alive_rows = np.flatnonzero(alive)
+        self._tracks = tr if alive.all() else tr.select(alive)
+        new_confirmed = confirm[alive]
+        if np.any(new_confirmed):
+            events += self._confirm(np.flatnonzero(new_confirmed), t, frame)
+        self._expire_dormant(t, frame, events)
+        return events
+
+    def _retire(self, retired: TrackTable, t: float, frame: int, events: list[TrackEvent]) -> None:
+        for i in range(len(retired)):
+            events.append(TrackEvent(t, frame, int(retired.ids[i]), "coasting",
+                                     f"retired after {self.config.max_coast_secs:g} s unobserved; re-acquirable"))
+        if self.config.reacquire_secs > 0:
+            self._dormant = self._dormant.concat(retired)
+        else:
+            for i in range(len(retired)):
+                events.append(TrackEvent(t, frame, int(retired.ids[i]), "deleted", "unobserved too long"))
+
+    def _expire_dormant(self, t: float, frame: int, events: list[TrackEvent]) -> None:
+        if len(self._dormant) == 0:
+            return
+        expired = t - self._dormant.last_update_s > self.config.max_coast_secs + self.config.reacquire_secs
+        for i in np.flatnonzero(expired):
+            events.append(TrackEvent(t, frame, int(self._dormant.ids[i]), "deleted", "not re-acquired"))
+        self._dormant = self._dormant.select(~expired)
+
+    def _confirm(self, rows: np.ndarray, t: float, frame: int) -> list[TrackEvent]:
+        """Confirm tentative tracks; hand a retired track's ID to one that continues it."""
+        events = []
+        reacquired = self._reacquire(rows, t)
+        ids = self._tracks.ids.copy()
+        for r in rows:
+            old = reacquired.get(int(r))
+            if old is None:
+                events.append(TrackEvent(t, frame, int(ids[r]), "confirmed", "stereo hits"))
+            else:
+                events.append(TrackEvent(t, frame, old, "reacquired", f"continues as track {old} (was tentative {ids[r]})"))
+                ids[r] = old
+        self._tracks = self._tracks.with_(ids=ids)
+        return events
+
+    def _reacquire(self, rows: np.ndarray, t: float) -> dict[int, int]:
+        dm = self._dormant
+        if len(dm) == 0:
+            return {}
+        x_d, P_d = np.empty_like(dm.x), np.empty_like(dm.P)
+        for k in range(len(dm)):  # each dormant track has its own gap
+            dt = t - dm.last_update_s[k]
+            x_d[k:k + 1], P_d[k:k + 1] = kalman.predict(dm.x[k:k + 1], dm.P[k:k + 1], cv_transition(dt),
+                                                        cv_process_noise(dt, self.config.accel_std_mps2))
+        new = self._tracks.select(rows)
+        diff = new.x[:, None, :] - x_d[None, :, :]  # (n_new, n_dormant, 6)
+        S = new.P[:, None] + P_d[None, :]
+        d2 = np.einsum("abi,abi->ab", diff, np.linalg.solve(S, diff[..., None])[..., 0])
+        dist = np.linalg.norm(diff[..., :3], axis=2)
+        r, c = np.nonzero((d2 < self._gate6) & (dist < self.config.reacquire_max_dist_m))
+        mr, mc = assign(r, c, d2[r, c], miss_cost=self._gate6)
+        result = {int(rows[a]): int(dm.ids[b]) for a, b in zip(mr, mc)}
+        self._dormant = dm.select(np.setdiff1d(np.arange(len(dm)), mc))
+        return result
+
+    def _leftovers(self, views, track_dets: np.ndarray) -> list[np.ndarray | None]:
+        """Per rig view: indices of detections no track took (None: camera absent this frame)."""
+        out: list[np.ndarray | None] = [None] * len(self._cameras)
+        for v, dets, _ in views:
+            taken = np.zeros(len(dets), bool)
+            col = track_dets[:, v]
+            taken[col[col >= 0]] = True
+            out[v] = np.flatnonzero(~taken)
+        return out
+
+    def _spawn(self, frame: int, t: float, leftovers, views, events, assignments) -> tuple[object, int]:
+        ideal_by_view = {v: ideal for v, _, ideal in views}
+        left_px = [None if idx is None else ideal_by_view[v][idx] for v, idx in enumerate(leftovers)]
+        cand = self._matcher.match(left_px)
+        K = cand.positions_world.shape[0]
+        if K == 0:
+            return cand, 0
+        keep = ~self._explained(cand.positions_world, cand.covariances)
+        if not np.any(keep):
+            return cand, 0
+        pos, cov, det = cand.positions_world[keep], cand.covariances[keep], cand.det_index[keep]
+        n = pos.shape[0]
+        ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
+        self._next_id += n
+        x = np.zeros((n, 6))
+        x[:, :3] = pos
+        P = np.zeros((n, 6, 6))
+        P[:, :3, :3] = cov
+        P[:, 3:, 3:] = np.eye(3) * self.config.init_speed_std_mps**2
+        born = TrackTable(ids=ids, x=x, P=P, status=np.full(n, TrackStatus.TENTATIVE, np.int8),
+                          born_s=np.full(n, t), last_update_s=np.full(n, t), hits=np.ones(n, np.int64),
+                          n_frames=np.ones(n, np.int64))
+        self._tracks = self._tracks.concat(born)
+        for k in range(n):
+            events.append(TrackEvent(t, frame, int(ids[k]), "born", f"{int((det[k] >= 0).sum())}-view stereo match"))
+            for v in np.flatnonzero(det[k] >= 0):
+                name = self._names[v]
+                assignments[name][leftovers[v][det[k, v]]] = ids[k]
+        return cand, n
+
+    def _explained(self, positions: np.ndarray, covariances: np.ndarray) -> np.ndarray:
+        """(K,) True where a candidate lies inside the 3-sigma-ish gate of an existing track."""
+        tr = self._tracks
+        K = positions.shape[0]
+        if len(tr) == 0:
+            return np.zeros(K, bool)
+        P_pos = tr.P[:, :3, :3]
+        spread = np.sqrt(self._gate3 * (np.trace(P_pos, axis1=1, axis2=2).max() + np.trace(covariances, axis1=1, axis2=2)))
+        tree = cKDTree(tr.x[:, :3])
+        out = np.zeros(K, bool)
+        for k, near in enumerate(tree.query_ball_point(positions, spread)):
+            if not near:
+                continue
+            near = np.asarray(near)
+            diff = tr.x[near, :3] - positions[k]
+            S = P_pos[near] + covariances[k]
+            d2 = np.einsum("ni,ni->n", diff, np.linalg.solve(S, diff[..., None])[..., 0])
+            out[k] = bool(np.any(d2 < self._gate3))
+        return out
+
+    def _assignment_map(self, views, track_dets: np.ndarray, ids_assigned: np.ndarray, alive: np.ndarray) -> dict[str, np.ndarray]:
+        """Camera name -> track ID per detection (-1: none), with IDs as they stand after lifecycle."""
+        final_ids = ids_assigned.copy()
+        final_ids[alive] = self._tracks.ids[: alive.size]  # re-acquisition may have changed some
+        out = {}
+        for v, dets, _ in views:
+            a = np.full(len(dets), -1, dtype=np.int64)
+            col = track_dets[:, v]
+            got = col >= 0
+            a[col[got]] = final_ids[got]
+            out[self._names[v]] = a
+        return out
+
+    def _measurements(self, views, track_dets: np.ndarray, candidates) -> np.ndarray:
+        """Points triangulated this frame from each track's multi-view detections, plus new candidates."""
+        ideal_by_view = {v: ideal for v, _, ideal in views}
+        N, V = track_dets.shape
+        multi = (track_dets >= 0).sum(axis=1) >= 2
+        pts = [candidates.positions_world]
+        if np.any(multi):
+            rows = np.flatnonzero(multi)
+            pixels = np.full((rows.size, V, 2), np.nan)
+            for v in range(V):
+                got = track_dets[rows, v] >= 0
+                if np.any(got):
+                    pixels[got, v] = ideal_by_view[v][track_dets[rows[got], v]]
+            proj = np.stack([c.projection for c in self._cameras])
+            X = triangulate(proj, pixels, refine_iters=2)
+            pts.append(X[np.all(np.isfinite(X), axis=1)])
+        return np.concatenate(pts)
+
+
+def _stacked_projection(cameras):
+    """Measurement function for ``kalman.iterated_update``: ideal pixels of all ``cameras`` stacked."""
+
+    def measure(positions: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        hs, Js = [], []
+        for cam in cameras:
+            uv, J, _ = cam.project_ideal_jacobian(positions)
+            hs.append(uv)
+            Js.append(J)
+        return np.concatenate(hs, axis=1), np.concatenate(Js, axis=1)
+
+    return measure
+
+
+def _inverse_2x2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse, log-determinant and largest eigenvalue of SPD 2×2 matrices (N, 2, 2)."""
+    a, b, c = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+    det = a * c - b * b
+    inv = np.empty_like(S)
+    inv[:, 0, 0], inv[:, 1, 1] = c / det, a / det
+    inv[:, 0, 1] = inv[:, 1, 0] = -b / det
+    half_tr = 0.5 * (a + c)
+    lam_max = half_tr + np.sqrt(np.maximum(half_tr * half_tr - det, 0.0))
+    return inv, np.log(det), lam_max
+
+
+def _in_image(uv: np.ndarray, width: int, height: int, margin: float) -> np.ndarray:
+    return (uv[:, 0] >= -margin) & (uv[:, 0] <= width + margin) & (uv[:, 1] >= -margin) & (uv[:, 1] <= height + margin)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    """The tracker never mutates its columns in place, so results can share them read-only."""
+    a.setflags(write=False)
+    return a
+
+
+def _popcount(values: np.ndarray) -> np.ndarray:
+    return np.bitwise_count(values.astype(np.int64)).astype(np.int64)

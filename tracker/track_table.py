@@ -1,0 +1,53 @@
+"""Column store of the live tracks: one numpy array per attribute, one row per track."""
+
+from __future__ import annotations
+
+from copy import copy
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class TrackTable:
+    """Rows are tracks. States ``x (N, 6)`` / ``P (N, 6, 6)`` in the world frame.
+
+    ``hits`` is a bit history of stereo hits (bit 0 = the latest frame); ``n_frames`` counts
+    frames since birth; times are seconds on the frames' clock.
+    """
+
+    ids: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    status: np.ndarray
+    born_s: np.ndarray
+    last_update_s: np.ndarray
+    hits: np.ndarray
+    n_frames: np.ndarray
+
+    @staticmethod
+    def empty() -> "TrackTable":
+        return TrackTable(
+            ids=np.zeros(0, np.int64), x=np.zeros((0, 6)), P=np.zeros((0, 6, 6)), status=np.zeros(0, np.int8),
+            born_s=np.zeros(0), last_update_s=np.zeros(0), hits=np.zeros(0, np.int64), n_frames=np.zeros(0, np.int64),
+        )
+
+    def __len__(self) -> int:
+        return int(self.ids.shape[0])
+
+    def select(self, mask_or_index: np.ndarray) -> "TrackTable":
+        return TrackTable(**{f.name: getattr(self, f.name)[mask_or_index] for f in fields(self)})
+
+    def concat(self, other: "TrackTable") -> "TrackTable":
+        if len(other) == 0:
+            return self
+        if len(self) == 0:
+            return other
+        return TrackTable(**{f.name: np.concatenate([getattr(self, f.name), getattr(other, f.name)]) for f in fields(self)})
+
+    def with_(self, **changes: np.ndarray) -> "TrackTable":
+        """A new table with some columns replaced (columns are never mutated in place)."""
+        new = copy(self)
+        for name, value in changes.items():
+            object.__setattr__(new, name, value)
+        return new
