@@ -18,23 +18,29 @@ import argparse
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from geometry.builders import look_at_camera  # noqa: E402
-from geometry.rig import Rig  # noqa: E402
-from swarmtrack.rerun_sink import RerunSink  # noqa: E402
-from tracker.types import CameraDetections, FrameDetections, FrameResult, TrackEvent, TrackStatus  # noqa: E402
+from geometry.builders import look_at_camera
+from geometry.rig import Rig
+from swarmtrack.rerun_sink import RerunSink
+from tracker.types import (
+    CameraDetections,
+    FrameDetections,
+    FrameResult,
+    TrackEvent,
+    TrackStatus,
+)
 
 
 def demo_rig(*, fps: float = 30.0) -> Rig:
     """Two cameras 20 m apart on the ground looking at a point 150 m away, 60 m up."""
     target = (0.0, 150.0, 60.0)
-    kw = dict(focal_px=1400.0, width=1920, height=1080, fps=fps)
+    kw = {"focal_px": 1400.0, "width": 1920, "height": 1080, "fps": fps}
     return Rig((look_at_camera("left", (-10.0, 0.0, 1.5), target, **kw), look_at_camera("right", (10.0, 0.0, 1.5), target, **kw)))
 
 
@@ -76,15 +82,15 @@ def synthetic_frames(
         )
 
 
-def bench_file(rig: Rig, n_drones: int, seconds: float, fps: float, out: Path) -> tuple[float, float, float]:
-    """Returns (sink seconds, generation seconds, file MB)."""
+def bench_file(rig: Rig, n_drones: int, seconds: float, fps: float, out: Path) -> tuple[float, float]:
+    """Seconds spent in the sink (construction to close, frames made beforehand), file MB."""
     frames = list(synthetic_frames(rig, n_drones=n_drones, n_frames=int(seconds * fps), fps=fps, rng=np.random.default_rng(0)))
     t0 = time.perf_counter()
     sink = RerunSink(rig, mode="file", path=out)
     for det, res in frames:
         sink.log_frame(det, res)
     sink.close()
-    return time.perf_counter() - t0, 0.0, out.stat().st_size / 1e6
+    return time.perf_counter() - t0, out.stat().st_size / 1e6
 
 
 def bench_live(rig: Rig, n_drones: int, n_frames: int, fps: float, out: Path) -> float:
@@ -110,7 +116,7 @@ def main() -> None:
         tmpdir = Path(tmp)
         for n, secs, bar_s, bar_mb in ((1000, 10.0, 15.0, 200.0), (50, 300.0, 30.0, None)):
             secs *= scale
-            wall, _, mb = bench_file(rig, n, secs, fps, tmpdir / f"b{n}.rrd")
+            wall, mb = bench_file(rig, n, secs, fps, tmpdir / f"b{n}.rrd")
             ok = wall <= bar_s and (bar_mb is None or mb <= bar_mb)
             mb_bar = f" (bar {bar_mb:.0f} MB)" if bar_mb else ""
             print(f"file  {n:5d} drones x {secs:6.1f} s @ {fps:.0f} fps: {wall:6.2f} s (bar {bar_s:.0f} s), {mb:7.1f} MB{mb_bar}  {'PASS' if ok else 'FAIL'}")

@@ -2,20 +2,30 @@
 
 ``build_scenario(name, seed=..., **overrides)`` is the one entry point. Every scenario
 accepts the same overrides (:data:`COMMON_OVERRIDES` plus ``duration_s``, ``n_drones``,
-``range_m``). Randomness: ``np.random.default_rng(seed)`` is split with
+``range_m``); a scenario may accept more (lightshow-1000: ``n_cameras``). Randomness: ``np.random.default_rng(seed)`` is split with
 ``Generator.spawn`` into one stream for the flights and one for the detections, so
 changing a sensor setting (noise, p_detect, clutter, drops) never changes a trajectory.
 
 Flights are sampled and then checked (range band, inside the images, separation from
 the drones already placed); a sample that fails is redrawn, and after many failures
 the drone falls back to a hover that satisfies the checks (recorded in ``meta``).
+
+Rigs. swarm-50's two cameras converge on a point 25 m ahead so that their shared field
+of view starts at about 5 m, the near end of its 5-60 m band; every drone but the
+fly-throughs is seen by both cameras for the whole flight. lightshow-1000 has three
+cameras (left, right and a raised ``top``): with only a horizontal baseline, a formation
+row facing the rig lies in one epipolar plane, so every drone of that row projects onto
+the same epipolar line and two-view pairing within the row is arbitrary; a third centre
+off the baseline gives a second, crossing epipolar line that singles out the match.
+``n_cameras=2`` keeps the two-camera rig for comparison (same flight, same seed).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -71,25 +81,29 @@ class Params:
     n_drones: int
     range_m: tuple[float, float]
     sensor: SensorModel
+    extra: Mapping[str, object] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
 class ScenarioSpec:
-    """A named scenario: description, defaults, rig builder ``make_rig(fps)`` and flight
-    sampler ``fly(rig, times_s, params, rng) -> Flight``."""
+    """A named scenario: description, defaults, rig builder ``make_rig(params)``, flight
+    sampler ``fly(rig, times_s, params, rng) -> Flight`` and any scenario-only overrides
+    ``extra_overrides`` (name -> default; validated by :data:`_EXTRA_CHECKS`)."""
 
     name: str
     description: str
     duration_s: float
     n_drones: int
     range_m: tuple[float, float]
-    make_rig: Callable[[float], Rig] = field(repr=False)
+    make_rig: Callable[[Params], Rig] = field(repr=False)
     fly: Callable[[Rig, np.ndarray, Params, np.random.Generator], Flight] = field(repr=False)
+    extra_overrides: Mapping[str, object] = field(default_factory=dict)
 
     @property
     def overrides(self) -> dict[str, object]:
         """Every accepted override with its default for this scenario."""
-        return {"duration_s": self.duration_s, "n_drones": self.n_drones, "range_m": self.range_m, **COMMON_OVERRIDES}
+        return {"duration_s": self.duration_s, "n_drones": self.n_drones, "range_m": self.range_m, **COMMON_OVERRIDES,
+                **self.extra_overrides}
 
 
 # --------------------------------------------------------------------- placement helpers
@@ -166,20 +180,27 @@ def _place(rig, times, rng, propose, lim, placed, motions) -> None:  # type: ign
             placed.append((pos, vel))
             motions.append(name)
             return
+    relaxed = _Limits(lim.range_m, lim.min_views, 0.0, lim.z_m, lim.separation_m)  # same views, no pixel margin
     for _ in range(200):
-        anchor = sample_point(rig, rng, lim.range_m or (1.0, 1e3), min_views=1, margin_px=lim.margin_px)
+        anchor = sample_point(rig, rng, lim.range_m or (1.0, 1e3), min_views=lim.min_views, margin_px=lim.margin_px)
         if anchor is None:
             continue
         pos, vel = tr.hover_jitter(times, anchor_world=anchor, rng=rng, amplitude_m=0.02)
-        if _acceptable(rig, pos, [p for p, _ in placed], _Limits(lim.range_m, 1, 0.0, lim.z_m, lim.separation_m)):
+        if _acceptable(rig, pos, [p for p, _ in placed], relaxed):
             placed.append((pos, vel))
             motions.append("hover-fallback")
             return
-    raise InputError(f"could not place drone {len(placed)}: range_m={lim.range_m} leaves no room in the images")
+    raise InputError(f"could not place drone {len(placed)}: range_m={lim.range_m} leaves no room seen by "
+                     f"{lim.min_views} camera(s)")
 
 
 def _flight(placed, motions, occlusions=()) -> Flight:  # type: ignore[no-untyped-def]
     return Flight(np.stack([p for p, _ in placed]), np.stack([v for _, v in placed]), tuple(motions), tuple(occlusions))
+
+
+def _unit(rng: np.random.Generator) -> np.ndarray:
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
 
 
 def _horizontal(rng: np.random.Generator, speed: float) -> np.ndarray:
@@ -294,19 +315,33 @@ def _swarm_proposal(times: np.ndarray, kind: str) -> Callable:  # type: ignore[t
         if kind == "hover":
             return "hover", *tr.hover_jitter(times, anchor_world=anchor, rng=rng, amplitude_m=rng.uniform(0.1, 0.3))
         if kind == "cv":
-            v = tr._random_unit(rng) * rng.uniform(0.3, 4.0) * soften
+            v = _unit(rng) * rng.uniform(0.3, 4.0) * soften
             return "constant-velocity", *tr.constant_velocity(times, position_world=anchor, velocity_mps=v, t_ref_s=mid)
         if kind == "turn":
             speed = rng.uniform(1.0, 8.0) * soften
             radius = rng.uniform(2.0, 0.1 * float(np.linalg.norm(anchor)) + 2.5)
             v = _horizontal(rng, speed) + np.array([0, 0, rng.uniform(-0.2, 0.2)]) * soften
-            w = min(1.5, speed / radius) * rng.choice((-1.0, 1.0))
+            w = min(1.5, speed / radius, 5.0 / speed) * rng.choice((-1.0, 1.0))  # |a| = v w <= 5 m/s^2
             return "coordinated-turn", *tr.coordinated_turn(times, position_world=anchor, velocity_mps=v, yaw_rate_radps=w, t_ref_s=mid)
         if kind == "maneuver":
             return manoeuvre(rng, anchor, attempt)
         return gentle(rng, anchor, attempt)
 
     return propose
+
+
+def _lateral_reach(rig: Rig, fwd: np.ndarray, right: np.ndarray, depth_m: float) -> float:
+    """Largest |offset| (m) along ``right`` that any image edge reaches at ``depth_m``
+    along ``fwd`` from the rig centre, for cameras yawed (not pitched) about world z."""
+    reach = 0.0
+    for cam in rig.cameras:
+        rel = cam.center_world - rig_centre(rig)
+        x0, d = float(rel @ right), depth_m - float(rel @ fwd)
+        yaw = math.atan2(float(cam.R[2] @ right), float(cam.R[2] @ fwd))
+        half = math.atan(0.5 * cam.width / cam.focal_px)
+        for edge in (yaw - half, yaw + half):
+            reach = max(reach, abs(x0 + d * math.tan(max(-1.4, min(1.4, edge)))))
+    return reach
 
 
 def _fly_through(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generator, placed, motions) -> None:  # type: ignore[no-untyped-def]
@@ -316,11 +351,10 @@ def _fly_through(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generato
     right /= np.linalg.norm(right)
     cam = rig.cameras[0]
     half_tan = 0.5 * cam.width / cam.focal_px
-    spread = max(float(np.linalg.norm(c.center_world - rig_centre(rig))) for c in rig.cameras)
     for _ in range(100):
         depth = rng.uniform(max(p.range_m[0], 10.0), max(p.range_m[0], 10.0, 0.8 * p.range_m[1]))
         centre = rig_centre(rig) + depth * fwd + np.array([0, 0, rng.uniform(-0.2, 0.2) * depth * 0.5 / half_tan])
-        reach = depth * half_tan + spread + 3.0
+        reach = _lateral_reach(rig, fwd, right, depth) + 3.0
         side = rng.choice((-1.0, 1.0))
         span = rng.uniform(0.3, 0.5) * p.duration_s
         t_in = rng.uniform(0.1, 0.9 - span / max(p.duration_s, 1e-9)) * p.duration_s
@@ -333,12 +367,12 @@ def _fly_through(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generato
             placed.append((pos, vel))
             motions.append("fly-through")
             return
-    _place(rig, times, rng, _swarm_proposal(times, "hover"), _Limits(p.range_m, 1), placed, motions)
+    _place(rig, times, rng, _swarm_proposal(times, "hover"), _Limits(p.range_m, len(rig)), placed, motions)
 
 
 def _fly_swarm(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generator) -> Flight:
-    """Mixed motions; about one drone in twelve flies through the view. Drones too close
-    for the wide baseline to be seen by both cameras need only one view."""
+    """Mixed motions; about one drone in twelve flies through the view. Every other
+    drone stays in the band and in every camera's image for the whole flight."""
     kinds = ("cv", "turn", "hover", "maneuver", "gentle")
     n_through = p.n_drones // 12
     placed: list = []  # type: ignore[type-arg]
@@ -346,12 +380,10 @@ def _fly_swarm(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generator)
     lo, hi = p.range_m
     for i in range(p.n_drones - n_through):
         propose = _swarm_proposal(times, kinds[i % len(kinds)])
-        # Each drone gets its own slice of the band, so near drones exist even where the
-        # wide baseline leaves no stereo overlap (those need only one view).
+        # Each drone gets its own slice of the band, so the near end is populated too.
         r = rng.uniform(lo, hi)
         band = (max(lo, 0.8 * r), min(hi, 1.2 * r + 1.0))
-        both = sample_point(rig, rng, band, min_views=len(rig), margin_px=80.0) is not None
-        _place(rig, times, rng, propose, _Limits(band, len(rig) if both else 1), placed, motions)
+        _place(rig, times, rng, propose, _Limits(band, len(rig)), placed, motions)
     for _ in range(n_through):
         _fly_through(rig, times, p, rng, placed, motions)
     return _flight(placed, motions)
@@ -378,11 +410,14 @@ def _shape(kind: str, n: int, spacing_m: float, centre: np.ndarray) -> np.ndarra
 def _fly_lightshow(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generator) -> Flight:
     """Formations (grid, ring, sphere, text, repeating) every 5 s with 4 s minimum-jerk
     moves; drones greedily assigned to the nearest free slot; 5 cm hover jitter. Slot
-    spacing is 2 m plus twice the largest jitter, so drones in formation stay >= 2 m apart."""
+    spacing is 2 m plus twice the largest jitter, so drones in formation stay >= 2 m apart.
+    The show centre lies on the left/right pair's axis (:func:`_show_axis`), so the flight
+    does not depend on ``n_cameras``."""
     n = p.n_drones
-    centre = rig_centre(rig) + rng.uniform(*p.range_m) * _forward(rig)
+    base, fwd = _show_axis(rig)
+    centre = base + rng.uniform(*p.range_m) * fwd
     spacing = 2.0 + 2 * math.sqrt(3) * _SHOW_JITTER_M
-    n_keys = max(2, int(math.floor(p.duration_s / _SHOW_PERIOD_S + 1e-9)) + 1)
+    n_keys = max(2, math.floor(p.duration_s / _SHOW_PERIOD_S + 1e-9) + 1)
     key_times = np.linspace(0.0, (n_keys - 1) * _SHOW_PERIOD_S, n_keys)
     keys = [_shape(_SHAPES[0], n, spacing, centre)]
     for k in range(1, n_keys):
@@ -394,23 +429,66 @@ def _fly_lightshow(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Genera
     return Flight(pos + jit, vel + jit_v, ("formation",) * n)
 
 
-def _lightshow_rig(fps: float) -> Rig:
-    """Two cameras 20 m apart, parallel, tilted up 17 deg, f = 1400 px, 1920 x 1080."""
-    tilt = math.radians(17.0)
+_SHOW_TILT_DEG = 17.0
+_SHOW_BASELINE_M = 20.0
+_SHOW_TOP_RISE_M = 12.0
+
+
+def _show_axis(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
+    """(3,) midpoint of the first two cameras (m, world) and (3,) unit mean optical axis."""
+    pair = rig.cameras[:2]
+    fwd = np.mean([cam.R[2] for cam in pair], axis=0)
+    return np.mean([cam.center_world for cam in pair], axis=0), fwd / np.linalg.norm(fwd)
+
+
+def _lightshow_rig(p: Params) -> Rig:
+    """left / right: 20 m apart at height 0, parallel, tilted up 17 deg. With
+    ``n_cameras=3`` (default) also ``top``, 12 m above their midpoint, aimed at the
+    nominal show centre (the middle of ``range_m`` along the pair's axis). All
+    f = 1400 px, 1920 x 1080."""
+    tilt = math.radians(_SHOW_TILT_DEG)
     fwd = np.array([0.0, math.cos(tilt), math.sin(tilt)])
-    cams = tuple(
+    half = 0.5 * _SHOW_BASELINE_M
+    cams = [
         look_at_camera(name, (x, 0.0, 0.0), np.array([x, 0.0, 0.0]) + 100.0 * fwd, focal_px=1400.0, width=1920,
-                       height=1080, fps=fps)
-        for name, x in (("left", -10.0), ("right", 10.0))
-    )
-    return Rig(cams)
+                       height=1080, fps=p.fps)
+        for name, x in (("left", -half), ("right", half))
+    ]
+    if p.extra.get("n_cameras", 3) == 3:
+        target = 0.5 * (p.range_m[0] + p.range_m[1]) * fwd
+        cams.append(look_at_camera("top", (0.0, 0.0, _SHOW_TOP_RISE_M), target, focal_px=1400.0, width=1920,
+                                   height=1080, fps=p.fps))
+    return Rig(tuple(cams))
 
 
-def _stereo(baseline_m: float, focal_px: float) -> Callable[[float], Rig]:
-    def make(fps: float) -> Rig:
-        return parallel_stereo_rig(baseline_m=baseline_m, focal_px=focal_px, width=1920, height=1080, fps=fps)
+def _stereo(baseline_m: float, focal_px: float) -> Callable[[Params], Rig]:
+    def make(p: Params) -> Rig:
+        return parallel_stereo_rig(baseline_m=baseline_m, focal_px=focal_px, width=1920, height=1080, fps=p.fps)
 
     return make
+
+
+def _converging(baseline_m: float, focal_px: float, target_m: float) -> Callable[[Params], Rig]:
+    """Two cameras at x = -+baseline/2 (height 0) both aimed at (0, target_m, 0)."""
+
+    def make(p: Params) -> Rig:
+        aim = (0.0, target_m, 0.0)
+        return Rig(tuple(
+            look_at_camera(name, (x, 0.0, 0.0), aim, focal_px=focal_px, width=1920, height=1080, fps=p.fps)
+            for name, x in (("left", -0.5 * baseline_m), ("right", 0.5 * baseline_m))
+        ))
+
+    return make
+
+
+def _camera_count(value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value not in (2, 3):
+        raise InputError(f"override n_cameras must be 2 or 3, got {value!r}")
+    return int(value)
+
+
+#: Validators of the scenario-only overrides (name -> checked value or InputError).
+_EXTRA_CHECKS: dict[str, Callable[[object], object]] = {"n_cameras": _camera_count}
 
 
 SCENARIOS: dict[str, ScenarioSpec] = {
@@ -425,10 +503,13 @@ SCENARIOS: dict[str, ScenarioSpec] = {
         ScenarioSpec("maneuver", "5 drones at 15-40 m with sharp turns (up to 1.5 rad/s) and accelerations up to 2 g "
                      "(f=1400 px, 2 m baseline)", 20.0, 5, (15.0, 40.0), _stereo(2.0, 1400.0), _fly_maneuver),
         ScenarioSpec("swarm-50", "50 drones at 5-60 m with mixed motions (hover, straight, turns, manoeuvres, "
-                     "fly-throughs) on a 10 m baseline", 30.0, 50, (5.0, 60.0), _stereo(10.0, 1400.0), _fly_swarm),
+                     "fly-throughs) on a 10 m baseline converging 25 m ahead (f=1400 px), all but the "
+                     "fly-throughs seen by both cameras", 30.0, 50, (5.0, 60.0), _converging(10.0, 1400.0, 25.0),
+                     _fly_swarm),
         ScenarioSpec("lightshow-1000", "1000-drone light show ~110 m away morphing grid/ring/sphere/text every "
-                     "5 s (20 m baseline, tilted up 17 deg)", 10.0, 1000, (100.0, 120.0), _lightshow_rig,
-                     _fly_lightshow),
+                     "5 s; 3 cameras: left/right 20 m apart tilted up 17 deg plus 'top' 12 m above them, because "
+                     "formation rows lie in the pair's epipolar planes (n_cameras=2 drops 'top')", 10.0, 1000,
+                     (100.0, 120.0), _lightshow_rig, _fly_lightshow, {"n_cameras": 3}),
     )
 }
 
@@ -462,8 +543,9 @@ def _resolve(spec: ScenarioSpec, overrides: Mapping[str, object]) -> Params:
     lo, hi = (_number("range_m", x) for x in rng_m)
     if lo > hi:
         raise InputError(f"override range_m must have min <= max, got {rng_m!r}")
-    sensor = SensorModel(**{k: _number(k, v[k], positive=False) for k in _SENSOR_KEYS})
-    return Params(_number("duration_s", v["duration_s"]), _number("fps", v["fps"]), int(n), (lo, hi), sensor)
+    sensor = SensorModel(**{k: _number(k, v[k], positive=False) for k in _SENSOR_KEYS})  # type: ignore[arg-type]
+    extra = {k: _EXTRA_CHECKS[k](v[k]) for k in spec.extra_overrides}
+    return Params(_number("duration_s", v["duration_s"]), _number("fps", v["fps"]), int(n), (lo, hi), sensor, extra)
 
 
 def _truth(rig: Rig, flight: Flight, times: np.ndarray) -> TruthTable:
@@ -485,9 +567,11 @@ def build_scenario(name: str, *, seed: int, **overrides: object) -> Scenario:
     name : a key of :data:`SCENARIOS`.
     seed : non-negative integer; equal seeds and overrides give identical tables.
     overrides : ``duration_s``, ``fps``, ``n_drones``, ``range_m=(min, max)`` (m from the rig
-        centre; every drone stays in the band for the whole flight where the scenario
-        keeps drones in a band), and the :class:`~scenarios.sensors.SensorModel` fields
+        centre: seed-airsim, occlusion, maneuver and swarm-50 keep every drone in the band
+        for the whole flight (swarm-50's fly-throughs excepted); crossing draws the crossing
+        point's range and lightshow-1000 the show centre's range from it), and the :class:`~scenarios.sensors.SensorModel` fields
         ``pixel_sigma_px, p_detect, clutter_per_image, merge_px, drone_size_m, drop_prob``.
+        lightshow-1000 also takes ``n_cameras`` (3, default, or 2 without ``top``).
 
     Raises
     ------
@@ -501,8 +585,8 @@ def build_scenario(name: str, *, seed: int, **overrides: object) -> Scenario:
     spec = SCENARIOS[name]
     params = _resolve(spec, overrides)
     flight_rng, sensor_rng = np.random.default_rng(int(seed)).spawn(2)
-    times = np.arange(max(1, int(round(params.duration_s * params.fps)))) / params.fps  # frame k at k / fps
-    rig = spec.make_rig(params.fps)
+    times = np.arange(max(1, round(params.duration_s * params.fps))) / params.fps  # frame k at k / fps
+    rig = spec.make_rig(params)
     flight = spec.fly(rig, times, params, flight_rng)
     truth = _truth(rig, flight, times)
     detections, delivered = synthesize_detections(rig, truth, model=params.sensor, rng=sensor_rng,
@@ -512,7 +596,7 @@ def build_scenario(name: str, *, seed: int, **overrides: object) -> Scenario:
         "description": spec.description,
         "seed": int(seed),
         "params": {"duration_s": params.duration_s, "fps": params.fps, "n_drones": params.n_drones,
-                   "range_m": params.range_m, **asdict(params.sensor)},
+                   "range_m": params.range_m, **asdict(params.sensor), **params.extra},
         "n_frames": int(times.size),
         "motions": list(flight.motions),
         "occlusions": [asdict(o) for o in flight.occlusions],

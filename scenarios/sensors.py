@@ -13,8 +13,8 @@ linear in the number of projections rather than quadratic per frame.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

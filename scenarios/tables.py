@@ -86,7 +86,7 @@ class TruthTable:
     def __len__(self) -> int:
         return int(self.frame.shape[0])
 
-    def select(self, mask: np.ndarray) -> "TruthTable":
+    def select(self, mask: np.ndarray) -> TruthTable:
         """The rows where the (T,) boolean ``mask`` is true (order kept)."""
         return TruthTable(**{f.name: getattr(self, f.name)[mask] for f in fields(self)})
 
@@ -147,6 +147,6 @@ class DetectionTable:
     def __len__(self) -> int:
         return int(self.frame.shape[0])
 
-    def select(self, mask: np.ndarray) -> "DetectionTable":
+    def select(self, mask: np.ndarray) -> DetectionTable:
         """The rows where the (D,) boolean ``mask`` is true (order kept)."""
         return DetectionTable(**{f.name: getattr(self, f.name)[mask] for f in fields(self)})

@@ -21,12 +21,15 @@ Models
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
 from geometry.errors import InputError
+
+#: A 3-vector or a sequence of times: anything ``np.asarray`` turns into floats.
+Vector = Sequence[float] | np.ndarray
 
 ACCEL = "accel"
 TURN = "turn"
@@ -40,7 +43,7 @@ def _times(times_s: np.ndarray) -> np.ndarray:
     return t
 
 
-def _vec3(value: Sequence[float] | np.ndarray, name: str) -> np.ndarray:
+def _vec3(value: Vector | np.ndarray, name: str) -> np.ndarray:
     v = np.asarray(value, dtype=np.float64)
     if v.shape != (3,) or not np.all(np.isfinite(v)):
         raise InputError(f"{name} must be 3 finite numbers, got {value!r}")
@@ -49,7 +52,7 @@ def _vec3(value: Sequence[float] | np.ndarray, name: str) -> np.ndarray:
 
 # --------------------------------------------------------------------- straight lines
 def constant_velocity(
-    times_s: np.ndarray, *, position_world: Sequence[float], velocity_mps: Sequence[float], t_ref_s: float = 0.0
+    times_s: np.ndarray, *, position_world: Vector, velocity_mps: Vector, t_ref_s: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Straight line ``p(t) = p_ref + v (t - t_ref)``.
 
@@ -71,8 +74,8 @@ def constant_velocity(
 def fly_through(
     times_s: np.ndarray,
     *,
-    entry_world: Sequence[float],
-    exit_world: Sequence[float],
+    entry_world: Vector,
+    exit_world: Vector,
     t_entry_s: float,
     t_exit_s: float,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -90,7 +93,7 @@ def fly_through(
 def crossing_paths(
     times_s: np.ndarray,
     *,
-    point_world: Sequence[float],
+    point_world: Vector,
     time_s: float,
     velocities_mps: np.ndarray,
     offsets_world: np.ndarray | None = None,
@@ -161,7 +164,7 @@ class Segment:
 
 
 def chain_segments(
-    position_world: Sequence[float], velocity_mps: Sequence[float], *, t0_s: float, pieces: Sequence[tuple[str, float, object]]
+    position_world: Vector, velocity_mps: Vector, *, t0_s: float, pieces: Sequence[tuple[str, float, object]]
 ) -> list[Segment]:
     """Chain pieces ``(kind, duration_s, parameter)`` into continuous segments.
 
@@ -216,8 +219,8 @@ def segment_accelerations(times_s: np.ndarray, segments: Sequence[Segment]) -> n
 def coordinated_turn(
     times_s: np.ndarray,
     *,
-    position_world: Sequence[float],
-    velocity_mps: Sequence[float],
+    position_world: Vector,
+    velocity_mps: Vector,
     yaw_rate_radps: float,
     t_ref_s: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -234,8 +237,8 @@ def coordinated_turn(
 
 
 def racetrack_segments(
-    position_world: Sequence[float],
-    velocity_mps: Sequence[float],
+    position_world: Vector,
+    velocity_mps: Vector,
     *,
     straight_s: float,
     yaw_rate_radps: float,
@@ -249,7 +252,7 @@ def racetrack_segments(
                          f"got {straight_s}, {yaw_rate_radps}, {t0_s}..{t1_s}")
     half_turn_s = math.pi / abs(yaw_rate_radps)
     period = straight_s + half_turn_s
-    n = int(math.ceil((t1_s - t0_s) / period)) + 1
+    n = math.ceil((t1_s - t0_s) / period) + 1
     pieces: list[tuple[str, float, object]] = []
     for _ in range(n):
         if straight_s > 0:
@@ -261,8 +264,8 @@ def racetrack_segments(
 def racetrack(
     times_s: np.ndarray,
     *,
-    position_world: Sequence[float],
-    velocity_mps: Sequence[float],
+    position_world: Vector,
+    velocity_mps: Vector,
     straight_s: float,
     yaw_rate_radps: float,
     t0_s: float = 0.0,
@@ -281,7 +284,7 @@ def racetrack(
 # --------------------------------------------------------------------- random manoeuvres
 def _random_unit(rng: np.random.Generator) -> np.ndarray:
     v = rng.normal(size=3)
-    return v / max(np.linalg.norm(v), 1e-12)
+    return v / max(float(np.linalg.norm(v)), 1e-12)
 
 
 def _turn_rate(rng, p, v, *, home, homing, dur, w_max) -> float:  # type: ignore[no-untyped-def]
@@ -308,8 +311,8 @@ def _accel(rng, p, v, *, home, homing, dur, a_max, v_max) -> np.ndarray:  # type
 def random_maneuver_segments(
     *,
     rng: np.random.Generator,
-    position_world: Sequence[float],
-    velocity_mps: Sequence[float],
+    position_world: Vector,
+    velocity_mps: Vector,
     t0_s: float,
     t1_s: float,
     accel_max_mps2: float,
@@ -317,7 +320,7 @@ def random_maneuver_segments(
     yaw_rate_max_radps: float = 1.5,
     turn_prob: float = 0.4,
     segment_range_s: tuple[float, float] = (0.5, 2.0),
-    home_world: Sequence[float] | None = None,
+    home_world: Vector | None = None,
     home_radius_m: float = math.inf,
 ) -> list[Segment]:
     """Random chain of constant-acceleration and coordinated-turn segments.
@@ -391,7 +394,7 @@ def sinusoid_jitter(
 
 
 def hover_jitter(
-    times_s: np.ndarray, *, anchor_world: Sequence[float], rng: np.random.Generator, amplitude_m: float = 0.2, **kwargs: object
+    times_s: np.ndarray, *, anchor_world: Vector, rng: np.random.Generator, amplitude_m: float = 0.2, **kwargs: object
 ) -> tuple[np.ndarray, np.ndarray]:
     """Hover at ``anchor_world`` with :func:`sinusoid_jitter` motion; (T, 3) each."""
     off, vel = sinusoid_jitter(times_s, rng=rng, n_drones=1, amplitude_m=amplitude_m, **kwargs)  # type: ignore[arg-type]
@@ -407,7 +410,7 @@ def minimum_jerk(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def formation_morph(
-    times_s: np.ndarray, *, keyframes: np.ndarray, key_times_s: Sequence[float], transition_s: float
+    times_s: np.ndarray, *, keyframes: np.ndarray, key_times_s: Vector, transition_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Drones holding formation ``k`` and moving to ``k + 1`` by minimum-jerk straight lines.
 
@@ -451,7 +454,7 @@ def min_spacing(points: np.ndarray) -> float:
     return math.sqrt(best)
 
 
-def _plane_axes(right_world: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+def _plane_axes(right_world: Vector) -> tuple[np.ndarray, np.ndarray]:
     r = _vec3(right_world, "right_world")
     r = r - r[2] * _Z
     if np.linalg.norm(r) == 0:
@@ -460,7 +463,7 @@ def _plane_axes(right_world: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def grid_formation(
-    n: int, *, spacing_m: float, centre_world: Sequence[float], right_world: Sequence[float] = (1, 0, 0)
+    n: int, *, spacing_m: float, centre_world: Vector, right_world: Vector = (1, 0, 0)
 ) -> np.ndarray:
     """(n, 3) slots on a square-ish grid in the vertical plane through ``centre_world``
     spanned by the horizontal ``right_world`` and +z, rows ``spacing_m`` apart."""
@@ -473,7 +476,7 @@ def grid_formation(
     return _vec3(centre_world, "centre_world") + x[:, None] * r + z[:, None] * u
 
 
-def ring_formation(n: int, *, spacing_m: float, centre_world: Sequence[float]) -> np.ndarray:
+def ring_formation(n: int, *, spacing_m: float, centre_world: Vector) -> np.ndarray:
     """(n, 3) slots on a vertical cylinder: stacked horizontal rings ``spacing_m`` apart,
     neighbours on a ring ``spacing_m`` apart (chord), height about the diameter."""
     layers = max(1, round(math.sqrt(n / math.pi)))
@@ -486,7 +489,7 @@ def ring_formation(n: int, *, spacing_m: float, centre_world: Sequence[float]) -
     return _vec3(centre_world, "centre_world") + np.column_stack([radius * np.cos(ang), radius * np.sin(ang), z])
 
 
-def sphere_formation(n: int, *, spacing_m: float, centre_world: Sequence[float]) -> np.ndarray:
+def sphere_formation(n: int, *, spacing_m: float, centre_world: Vector) -> np.ndarray:
     """(n, 3) slots on a sphere (Fibonacci lattice) scaled so the closest pair is exactly
     ``spacing_m`` apart."""
     c = _vec3(centre_world, "centre_world")
@@ -528,10 +531,10 @@ def text_formation(
     n: int,
     *,
     spacing_m: float,
-    centre_world: Sequence[float],
+    centre_world: Vector,
     text: str = "3D",
     layers: int = 2,
-    right_world: Sequence[float] = (1, 0, 0),
+    right_world: Vector = (1, 0, 0),
 ) -> np.ndarray:
     """(n, 3) slots spelling ``text`` in a vertical plane, in ``layers`` parallel planes
     ``spacing_m`` apart in depth (alternate layers shifted half a step so they do not

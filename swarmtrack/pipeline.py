@@ -9,12 +9,14 @@ from __future__ import annotations
 import sys
 import time
 from dataclasses import dataclass
-from typing import Iterable, Protocol, Sequence
+from typing import Iterable, Iterator, Protocol, Sequence
+
+import numpy as np
 
 from geometry.rig import Rig
 from tracker.config import TrackerConfig
 from tracker.multi_tracker import MultiDroneTracker
-from tracker.types import FrameDetections, FrameResult
+from tracker.types import CameraDetections, FrameDetections, FrameResult, TrackStatus
 
 
 class FrameSink(Protocol):
@@ -102,3 +104,49 @@ def track_frames(
         progress.finish()
     rows = writer.rows_written if writer is not None else 0
     return RunStats(n_frames, rows, len(ids), tracker_secs, time.perf_counter() - start)
+
+
+def frames_from_table(rig: Rig, detections, *, n_frames: int, fps: float, dropped: dict | None = None) -> Iterator[FrameDetections]:
+    """In-memory frames from a scenario's ``DetectionTable`` (no CSV round trip).
+
+    Every frame ``0..n_frames-1`` is yielded at ``time = frame / fps`` unless the table
+    gives its time; a camera listed in ``dropped`` for a frame is absent from that frame.
+    """
+    frame = np.asarray(detections.frame)
+    names = list(rig.names)
+    lookup = {n: i for i, n in enumerate(names)}
+    cam_index = np.fromiter((lookup[c] for c in detections.camera.tolist()), dtype=np.int64, count=frame.size)
+    order = np.lexsort((cam_index, frame))
+    frame, cam_index = frame[order], cam_index[order]
+    centers, sizes, scores = detections.centers_px[order], detections.sizes_px[order], detections.scores[order]
+    times = np.asarray(detections.time_s)[order]
+    V = len(names)
+    cuts = np.searchsorted(frame * V + cam_index, np.arange(n_frames * V + 1))
+    dropped_sets = {c: set(v) for c, v in (dropped or {}).items()}
+    for f in range(n_frames):
+        views = {}
+        t = f / fps
+        for c, name in enumerate(names):
+            if f in dropped_sets.get(name, ()):
+                continue
+            lo, hi = cuts[f * V + c], cuts[f * V + c + 1]
+            if hi > lo:
+                t = float(times[lo])
+            views[name] = CameraDetections(centers[lo:hi], sizes[lo:hi], scores[lo:hi])
+        yield FrameDetections(frame=f, time_s=t, views=views)
+
+
+def collect_tracks(results: Iterable[FrameResult]) -> dict[str, np.ndarray]:
+    """The tracks.csv columns (reported tracks only) of a sequence of results, for evaluation."""
+    cols: dict[str, list] = {k: [] for k in ("frame", "time_s", "track_id", "position", "velocity", "status", "covariance")}
+    for r in results:
+        keep = np.flatnonzero(r.reported())
+        cols["frame"].append(np.full(keep.size, r.frame))
+        cols["time_s"].append(np.full(keep.size, r.time_s))
+        cols["track_id"].append(r.track_ids[keep])
+        cols["position"].append(r.states[keep, :3])
+        cols["velocity"].append(r.states[keep, 3:])
+        cols["status"].append(np.where(r.status[keep] == TrackStatus.CONFIRMED, "confirmed", "coasting"))
+        cols["covariance"].append(r.covariances[keep, :3, :3])
+    empty = {"position": (0, 3), "velocity": (0, 3), "covariance": (0, 3, 3)}
+    return {k: (np.concatenate(v) if v else np.zeros(empty.get(k, (0,)))) for k, v in cols.items()}

@@ -12,14 +12,21 @@ status changes, ``deleted`` at the first frame of the run after its last row.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any
 
 import numpy as np
 
 from swarmtrack import formats
 from swarmtrack.rerun_sink import RerunSink, check_rrd_path
-from tracker.types import STATE_DIM, FrameDetections, FrameResult, TrackEvent, TrackStatus
+from tracker.types import (
+    STATE_DIM,
+    FrameDetections,
+    FrameResult,
+    TrackEvent,
+    TrackStatus,
+)
 
 PathLike = str | os.PathLike[str]
 _STATUS = {"confirmed": TrackStatus.CONFIRMED, "coasting": TrackStatus.COASTING}
@@ -44,7 +51,7 @@ def build_recording_from_files(
     truth : truth.csv path, or the dict of ``formats.read_truth``.
     path : output .rrd; checked (``InputError``) before any file is read.
     """
-    out = check_rrd_path(path)
+    out = check_rrd_path(Path(path))
     tracks_table = formats.read_tracks(tracks) if isinstance(tracks, (str, os.PathLike)) else tracks
     det = formats.read_detections(detections, rig) if isinstance(detections, (str, os.PathLike)) else detections
     truth_table = formats.read_truth(truth) if isinstance(truth, (str, os.PathLike)) else truth
@@ -103,7 +110,7 @@ def frame_results_from_tracks(tracks: Mapping[str, np.ndarray]) -> Iterator[Fram
 
 def _first_time_per_track(ids: np.ndarray, time_s: np.ndarray) -> np.ndarray:
     """(R,) time of each row's track's first row (rows sorted by frame)."""
-    unique, first_row, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    _, first_row, inverse = np.unique(ids, return_index=True, return_inverse=True)
     return time_s[first_row][inverse]
 
 
@@ -138,13 +145,13 @@ def merge_frames(results: Iterator[FrameResult], detections: Iterator[FrameDetec
     """Pair results and detections by frame; a frame in only one of them gets an empty other."""
     res, det = next(results, None), next(detections, None)
     while res is not None or det is not None:
-        if det is None or (res is not None and res.frame < det.frame):
+        if res is not None and (det is None or res.frame < det.frame):
             yield FrameDetections(res.frame, res.time_s, {}), res
             res = next(results, None)
-        elif res is None or det.frame < res.frame:
+        elif det is not None and (res is None or det.frame < res.frame):
             yield det, empty_result(det.frame, det.time_s)
             det = next(detections, None)
-        else:
+        elif det is not None and res is not None:
             yield det, res
             res, det = next(results, None), next(detections, None)
 

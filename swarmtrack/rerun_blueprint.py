@@ -22,7 +22,8 @@ Timelines: ``frame`` (sequence) and ``time`` (duration, seconds from the data).
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import rerun as rr
 import rerun.blueprint as rrb
@@ -74,7 +75,7 @@ def trail_time_ranges(trail_secs: float, fps: float) -> rrb.VisibleTimeRanges:
     Each frame logs only the newest trail segment; this window makes the viewer draw
     the segments of the last ``trail_secs`` seconds, i.e. the trail.
     """
-    trail_frames = max(1, int(round(trail_secs * fps)))
+    trail_frames = max(1, round(trail_secs * fps))
     return rrb.VisibleTimeRanges(
         [
             rrb.VisibleTimeRange(
@@ -91,30 +92,34 @@ def trail_time_ranges(trail_secs: float, fps: float) -> rrb.VisibleTimeRanges:
     )
 
 
-def default_blueprint(camera_names: Iterable[str], *, trail_secs: float, fps: float) -> rrb.Blueprint:
+def default_blueprint(cameras: Iterable[Any], *, trail_secs: float, fps: float) -> rrb.Blueprint:
     """The 3D view large at the top left, one 2D view per camera at the right, plots below.
 
     Parameters
     ----------
-    camera_names : rig order.
+    cameras : rig order; each needs ``name``, ``width``, ``height`` (the 2D view shows
+        the whole image, the 3D tracks and trails projected into it).
     trail_secs : length of the visible trail, seconds.
     fps : frame rate used to express the trail window on the ``frame`` timeline.
     """
-    trails = {TRAILS: trail_time_ranges(trail_secs, fps)}
+    trails: dict[Any, Any] = {TRAILS: trail_time_ranges(trail_secs, fps)}
     view3d = rrb.Spatial3DView(
         origin="/", contents=[f"{WORLD}/**", "/truth/**"], name="3D", overrides=trails
     )
     cams = [
         rrb.Spatial2DView(
-            origin=image_path(name),
+            origin=image_path(cam.name),
             contents=["$origin/**", TRACKS, TRAILS],
-            name=name,
+            name=cam.name,
             overrides=trails,
+            visual_bounds=rrb.VisualBounds2D(x_range=[0.0, float(cam.width)], y_range=[0.0, float(cam.height)]),
         )
-        for name in camera_names
+        for cam in cameras
     ]
+    # a legend of hundreds of tracks hides the plot; the colours match the 3D view
     plots = [
-        rrb.TimeSeriesView(origin=f"{PLOTS}/{metric}", name=title) for metric, title in METRICS.items()
+        rrb.TimeSeriesView(origin=f"{PLOTS}/{metric}", name=title, plot_legend=rrb.PlotLegend(visible=False))
+        for metric, title in METRICS.items()
     ]
     top = rrb.Horizontal(view3d, rrb.Vertical(*cams), column_shares=[3, 1]) if cams else view3d
     bottom = rrb.Horizontal(*plots, rrb.TextLogView(origin=EVENTS, name="events"))

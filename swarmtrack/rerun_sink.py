@@ -10,25 +10,39 @@ Two logging strategies (same entities, same content):
   one partitioned batch per frame (``.columns(...).partition(lengths)``).
 - live (``live=True``, the default for ``spawn``/``connect``/``serve``): each frame is one
   ``log`` call per entity with all tracks of the frame in one batch (never one call per
-  track); the per-track time series are buffered and sent in columns every
-  ``plot_flush_frames`` frames, since they are one entity per track.
+  track); the per-track time series (one entity per track and metric) are buffered
+  and sent in columns every ``plot_flush_secs`` of data.
+
+Covariance ellipsoids are the 2-sigma ellipsoids of the position covariance
+(``covariance_ellipsoids``). Colours are a function of the track id only
+(``track_rgb``), so a track has the same colour in every view and in every run.
 
 The entity tree and the default layout are in ``swarmtrack.rerun_blueprint``.
 """
 
 from __future__ import annotations
 
+import multiprocessing
+import queue
+import threading
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Mapping, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 import rerun as rr
-from scipy.spatial.transform import Rotation
 
 from geometry.errors import InputError, located
 from swarmtrack import rerun_blueprint as bp
-from tracker.types import POS, VEL, FrameDetections, FrameResult, TrackEvent, TrackStatus
+from tracker.types import (
+    POS,
+    VEL,
+    FrameDetections,
+    FrameResult,
+    TrackEvent,
+    TrackStatus,
+)
 
 Mode = Literal["file", "spawn", "connect", "serve"]
 MODES = ("file", "spawn", "connect", "serve")
@@ -146,17 +160,43 @@ def covariance_ellipsoids(cov_pos: np.ndarray, *, n_sigma: float = 2.0) -> tuple
     valid : (M,) bool, rows whose covariance was finite (the others are zeros / identity).
     """
     cov = np.asarray(cov_pos, dtype=np.float64).reshape(-1, 3, 3)
-    valid = np.isfinite(cov).all(axis=(1, 2))
+    valid: np.ndarray = np.asarray(np.isfinite(cov).all(axis=(1, 2)), dtype=bool)
     half = np.zeros((cov.shape[0], 3))
     quat = np.tile([0.0, 0.0, 0.0, 1.0], (cov.shape[0], 1))
     if valid.any():
         sym = 0.5 * (cov[valid] + np.swapaxes(cov[valid], 1, 2))
         eigvals, eigvecs = np.linalg.eigh(sym)
         flip = np.linalg.det(eigvecs) < 0  # eigenvectors are a reflection: make a rotation
-        pass
+        eigvecs[flip, :, 2] *= -1.0
         half[valid] = n_sigma * np.sqrt(np.clip(eigvals, 0.0, None))
-        quat[valid] = Rotation.from_matrix(eigvecs).as_quat()  # scipy order is xyzw
+        quat[valid] = rotation_to_quaternion_xyzw(eigvecs)
     return half, quat, valid
+
+
+def rotation_to_quaternion_xyzw(rotations: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(x, y, z, w)`` of rotation matrices (M, 3, 3) -> (M, 4).
+
+    Shepperd's method: of the four algebraically equal formulas, each row uses the one
+    whose pivot ``4 q_i^2`` is largest, so nothing is divided by a small number.
+    """
+    m = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    m00, m11, m22 = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
+    a, b = m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0]  # 4wx, 4wy
+    c, d = m[:, 1, 0] - m[:, 0, 1], m[:, 0, 1] + m[:, 1, 0]  # 4wz, 4xy
+    e, f = m[:, 0, 2] + m[:, 2, 0], m[:, 1, 2] + m[:, 2, 1]  # 4xz, 4yz
+    pivots = np.stack([1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22, 1 + m00 + m11 + m22], axis=1)
+    # rows (x, y, z, w) scaled by 4 q_k for pivot k = x, y, z, w
+    candidates = np.stack(
+        [
+            np.stack([pivots[:, 0], d, e, a], axis=1),
+            np.stack([d, pivots[:, 1], f, b], axis=1),
+            np.stack([e, f, pivots[:, 2], c], axis=1),
+            np.stack([a, b, c, pivots[:, 3]], axis=1),
+        ],
+        axis=1,
+    )  # (M, 4 pivots, 4 components)
+    q = candidates[np.arange(m.shape[0]), np.argmax(pivots, axis=1)]
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
 def trail_segments(
@@ -192,105 +232,149 @@ def _get(table: Any, name: str) -> np.ndarray:
     return np.asarray(value)
 
 
-# --------------------------------------------------------------------------- emitters
-
-
-class _Buffered:
-    """Offline strategy: per-entity, per-frame arrays, sent as partitioned columns at the end."""
-
-    def __init__(self) -> None:
-        self._entities: dict[str, tuple[type, list[int], list[float], list[dict[str, np.ndarray]]]] = {}
-
-    def emit(self, path: str, archetype: type, frame: int, time_s: float, fields: dict[str, np.ndarray]) -> None:
-        entry = self._entities.setdefault(path, (archetype, [], [], []))
-        entry[1].append(frame)
-        entry[2].append(time_s)
-        entry[3].append(fields)
-
-    def send(self, rec: rr.RecordingStream) -> None:
-        for path, (archetype, frames, times, rows) in self._entities.items():
-            send_partitioned(rec, path, archetype, np.asarray(frames), np.asarray(times), rows)
-        self._entities.clear()
-
-
-def send_partitioned(
-    rec: rr.RecordingStream,
-    path: str,
-    archetype: type,
-    frames: np.ndarray,
-    times_s: np.ndarray,
-    rows: list[dict[str, np.ndarray]],
-) -> None:
-    """One ``send_columns`` for an entity: row ``i`` (frame ``frames[i]``) holds batch ``rows[i]``."""
-    if not rows:
-        return
-    lengths = np.array([len(next(iter(r.values()))) for r in rows], dtype=np.int64)
-    fields = {name: np.concatenate([r[name] for r in rows]) for name in rows[0]}
-    rec.send_columns(
-        path,
-        indexes=[rr.TimeColumn(bp.FRAME_TIMELINE, sequence=frames), rr.TimeColumn(bp.TIME_TIMELINE, duration=times_s)],
-        columns=archetype.columns(**fields).partition(lengths),
-    )
-
-
-class _Live:
-    """Live strategy: one ``log`` per entity per frame, all instances in one batch."""
-
-    def __init__(self, rec: rr.RecordingStream) -> None:
-        self._rec = rec
-        self._time: tuple[int, float] | None = None
-
-    def emit(self, path: str, archetype: type, frame: int, time_s: float, fields: dict[str, np.ndarray]) -> None:
-        if self._time != (frame, time_s):
-            self._rec.set_time(bp.FRAME_TIMELINE, sequence=frame)
-            self._rec.set_time(bp.TIME_TIMELINE, duration=time_s)
-            self._time = (frame, time_s)
-        self._rec.log(path, archetype(**fields))
-
-    def send(self, rec: rr.RecordingStream) -> None:
-        pass
-
-
-@dataclass
-class _SeriesBuffer:
-    """Rows of the per-track time series not yet sent."""
-
-    frames: list[np.ndarray]
-    times: list[np.ndarray]
-    ids: list[np.ndarray]
-    values: dict[str, list[np.ndarray]]
-    start_time_s: float = np.nan  # time of the first frame buffered
-
-    @staticmethod
-    def empty() -> "_SeriesBuffer":
-        return _SeriesBuffer([], [], [], {m: [] for m in bp.METRICS})
-
-    def __len__(self) -> int:
-        return len(self.frames)
-
-
-# --------------------------------------------------------------------------- the sink
-
-
-class RerunSink:
-    """Log a tracking run to Rerun (file, spawned viewer, remote viewer or own gRPC server).
+def bulk_trail_segments(ids: np.ndarray, row_frame: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``trail_segments`` for many frames at once: each row joined to the same track's row
+    of the previous logged frame.
 
     Parameters
     ----------
-    rig : ``geometry.rig.Rig``; each camera needs ``name, width, height, K, R, t, center_world``.
-    mode : ``"file"`` (write ``path``), ``"spawn"`` (start a local viewer), ``"connect"``
-        (stream to a viewer at ``url``, default local), ``"serve"`` (own gRPC server;
-        ``self.url`` says where; it lives until the process ends).
-    path : .rrd file; required for ``"file"``; with ``"spawn"``/``"connect"`` the stream is
-        also written there.
-    live : per-frame logging (see module docstring); default: ``mode != "file"``.
-    trail_secs : length of the visible trail (viewer window on the trail entity), s.
-    truth : optional ground truth with columns ``frame, time_s, drone_id, position (T, 3)``
-        (a ``read_truth`` dict or a ``TruthTable``); logged under ``/truth/drones``.
-    velocity_arrow_secs : arrows show ``velocity * velocity_arrow_secs`` (m).
-    plot_flush_secs : live mode sends the buffered time series once they span this
-        many seconds (one ``send_columns`` per track and metric: cheap per frame, the
-        plots lag by at most this much).
+    ids : (R,) int64 track id of each row; row_frame : (R,) index of the row's frame in the
+        sequence of logged frames (non-decreasing); pos : (R, 3).
+
+    Returns
+    -------
+    strips : (S, 2, 3); rows : (S,) increasing indices of the rows that end a segment.
+    """
+    order = np.lexsort((row_frame, ids))
+    a, b = order[:-1], order[1:]
+    joined = (ids[a] == ids[b]) & (row_frame[a] + 1 == row_frame[b])
+    prev = np.full(ids.size, -1, dtype=np.int64)
+    prev[b[joined]] = a[joined]
+    rows = np.flatnonzero(prev >= 0)
+    strips = np.stack([pos[prev[rows]], pos[rows]], axis=1) if rows.size else np.zeros((0, 2, 3))
+    return strips, rows
+
+
+def detection_colors(assigned: np.ndarray) -> np.ndarray:
+    """(N, 4) uint8: the assigned track's colour, grey for ``-1`` (unassigned)."""
+    colors = np.tile(UNASSIGNED_RGBA, (assigned.size, 1))
+    hit = assigned >= 0
+    colors[hit, :3] = track_rgb(assigned[hit])
+    colors[hit, 3] = 255
+    return colors
+
+
+# --------------------------------------------------------------------------- per-frame copies
+
+
+@dataclass(frozen=True)
+class _TrackRows:
+    """What the sink keeps of one or many frames' tracks (rows = tracks x frames)."""
+
+    ids: np.ndarray  # (R,) int64
+    status: np.ndarray  # (R,) int64
+    states: np.ndarray  # (R, 6)
+    cov_pos: np.ndarray  # (R, 3, 3) m^2
+    nis: np.ndarray  # (R,)
+
+    @staticmethod
+    def of(result: FrameResult) -> _TrackRows:
+        """Copies: the sink must not see later changes to the tracker's arrays."""
+        ids = np.array(result.track_ids, dtype=np.int64).reshape(-1)
+        states = np.array(result.states, dtype=np.float64).reshape(-1, 6)
+        cov = np.array(np.asarray(result.covariances, dtype=np.float64).reshape(-1, 6, 6)[:, POS, POS])
+        return _TrackRows(ids, np.array(result.status, dtype=np.int64).reshape(-1), states, cov, np.array(result.nis, dtype=np.float64).reshape(-1))
+
+    @staticmethod
+    def concat(parts: list[_TrackRows]) -> _TrackRows:
+        if not parts:
+            return _TrackRows(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 6)), np.zeros((0, 3, 3)), np.zeros(0))
+        return _TrackRows(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("ids", "status", "states", "cov_pos", "nis")))
+
+
+@dataclass(frozen=True)
+class _BoxRows:
+    """Detections of one camera (rows = detections x frames)."""
+
+    centers_px: np.ndarray  # (N, 2)
+    sizes_px: np.ndarray  # (N, 2)
+    scores: np.ndarray  # (N,)
+    assigned: np.ndarray  # (N,) int64 track id or -1
+
+    @staticmethod
+    def of(name: str, view: Any, result: FrameResult) -> _BoxRows:
+        n = len(view)
+        assigned = np.array(result.assignments.get(name, np.full(n, -1)), dtype=np.int64).reshape(-1)
+        if assigned.shape != (n,):
+            raise ValueError(f"assignments[{name!r}] has {assigned.size} entries for {n} detections")
+        return _BoxRows(
+            np.array(view.centers_px, dtype=np.float32).reshape(-1, 2),
+            np.array(view.sizes_px, dtype=np.float32).reshape(-1, 2),
+            np.array(view.scores, dtype=np.float64).reshape(-1),
+            assigned,
+        )
+
+    @staticmethod
+    def concat(parts: list[_BoxRows]) -> _BoxRows:
+        return _BoxRows(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("centers_px", "sizes_px", "scores", "assigned")))
+
+
+# --------------------------------------------------------------------------- what is drawn
+
+
+def box_fields(rows: _BoxRows) -> dict[str, Any]:
+    """Boxes2D fields: centres and half sizes (px), track colours, scores as labels."""
+    return {
+        "centers": rows.centers_px,
+        "half_sizes": 0.5 * rows.sizes_px,
+        "colors": detection_colors(rows.assigned),
+        "labels": np.char.mod("%.2f", rows.scores),
+    }
+
+
+def track_fields(rows: _TrackRows, *, velocity_arrow_secs: float) -> dict[str, tuple[Any, dict[str, np.ndarray], np.ndarray | None]]:
+    """Per entity: (archetype, fields, mask of the rows drawn or None for all rows).
+
+    Tracks as points labelled with their id (status in size, colour and label), velocity
+    arrows ``v * velocity_arrow_secs``, 2-sigma ellipsoids of rows with a known covariance.
+    """
+    pos, vel = rows.states[:, POS], rows.states[:, VEL]
+    pos32 = pos.astype(np.float32)
+    colors = track_rgba(rows.ids, rows.status)
+    half, quat, ok = covariance_ellipsoids(rows.cov_pos, n_sigma=2.0)
+    return {
+        bp.TRACKS: (rr.Points3D, {"positions": pos32, "colors": colors, "radii": track_radii(rows.status), "labels": track_labels(rows.ids, rows.status)}, None),
+        bp.VELOCITIES: (rr.Arrows3D, {"origins": pos32, "vectors": (vel * velocity_arrow_secs).astype(np.float32), "colors": colors}, None),
+        bp.ELLIPSOIDS: (
+            rr.Ellipsoids3D,
+            {"centers": pos32[ok], "half_sizes": half[ok].astype(np.float32), "quaternions": quat[ok].astype(np.float32), "colors": colors[ok]},
+            ok,
+        ),
+    }
+
+
+def series_values(rows: _TrackRows, rig_center_world: np.ndarray) -> dict[str, np.ndarray]:
+    """The plotted metrics per row: range from the rig centre (m), speed (m/s), z (m), NIS."""
+    pos, vel = rows.states[:, POS], rows.states[:, VEL]
+    return {
+        "range": np.linalg.norm(pos - rig_center_world, axis=1),
+        "speed": np.linalg.norm(vel, axis=1),
+        "altitude": pos[:, 2].copy(),
+        "nis": rows.nis,
+    }
+
+
+def _time_columns(frames: np.ndarray | list[int], times_s: np.ndarray | list[float]) -> list[rr.TimeColumn]:
+    return [rr.TimeColumn(bp.FRAME_TIMELINE, sequence=frames), rr.TimeColumn(bp.TIME_TIMELINE, duration=times_s)]
+
+
+# --------------------------------------------------------------------------- the logger
+
+
+class RerunLogger:
+    """Logs in this process (what ``RerunSink`` runs, here or in its worker process).
+
+    Parameters are those of :class:`RerunSink`, less ``background``.
     """
 
     def __init__(
@@ -305,85 +389,72 @@ class RerunSink:
         truth: Any = None,
         live: bool | None = None,
         velocity_arrow_secs: float = 1.0,
-        plot_flush_secs: float = 1.0,
+        plot_flush_secs: float = 2.0,
     ) -> None:
-        if mode not in MODES:
-            raise InputError(f"rerun mode must be one of {', '.join(MODES)}, got {mode!r}")
-        if not (np.isfinite(trail_secs) and trail_secs > 0):
-            raise InputError(f"trail_secs must be a positive number of seconds, got {trail_secs!r}")
-        if mode == "file" or path is not None:
-            path = check_rrd_path(path)
-        if mode == "serve" and path is not None:
-            raise InputError("rerun mode 'serve' cannot also write an .rrd file; use 'connect' or 'file'")
+        _check_options(mode, path, trail_secs)
         self.rig = rig
         self.mode = mode
-        self.path = path
+        self.path = check_rrd_path(path) if (mode == "file" or path is not None) else None
+        self.url = url
         self.live = (mode != "file") if live is None else bool(live)
         self.trail_secs = float(trail_secs)
         self.velocity_arrow_secs = float(velocity_arrow_secs)
         self.plot_flush_secs = float(plot_flush_secs)
         self.rig_center_world = np.mean([cam.center_world for cam in rig.cameras], axis=0)
-        self.url: str | None = url
         self.rec = rr.RecordingStream(application_id)
+        # only the data's own timelines: wall-clock log time would be a third, meaningless one
+        self.rec.set_log_time_enabled(False)
+        self.rec.set_log_tick_enabled(False)
         self._closed = False
-        self._emitter: _Buffered | _Live = _Live(self.rec) if self.live else _Buffered()
-        self._series = _SeriesBuffer.empty()
+        self._frames: list[tuple[int, float]] = []  # offline: every frame; live: frames of the unsent series
+        self._tracks: list[_TrackRows] = []  # same frames as _frames
+        self._measurements: list[np.ndarray] = []  # offline only
+        self._boxes: dict[str, tuple[list[int], list[_BoxRows]]] = {}  # offline only: frame index, rows
         self._events: list[TrackEvent] = []
         self._styled_ids: set[int] = set()
-        self._prev_ids = np.zeros(0, dtype=np.int64)
+        self._prev_ids = np.zeros(0, dtype=np.int64)  # live trails: last frame's tracks, sorted
         self._prev_pos = np.zeros((0, 3))
-        self._open_sinks(url)
+        self._open_sinks()
         self._log_static()
         if truth is not None:
             self._log_truth(truth)
 
     # ---- set-up
 
-    def _open_sinks(self, url: str | None) -> None:
-        blueprint = bp.default_blueprint(self.rig.names, trail_secs=self.trail_secs, fps=self._fps())
-        if self.mode == "file":
+    def _open_sinks(self) -> None:
+        blueprint = bp.default_blueprint(self.rig.cameras, trail_secs=self.trail_secs, fps=_rig_fps(self.rig))
+        if self.mode == "file" and self.path is not None:
             self.rec.save(self.path, default_blueprint=blueprint)
         elif self.mode == "serve":
             self.url = self.rec.serve_grpc(default_blueprint=blueprint)
         elif self.path is None and self.mode == "spawn":
             self.rec.spawn(default_blueprint=blueprint)
         elif self.path is None:
-            self.rec.connect_grpc(url, default_blueprint=blueprint)
+            self.rec.connect_grpc(self.url, default_blueprint=blueprint)
         else:  # a viewer and a file at once
             if self.mode == "spawn":
                 self.rec.spawn(connect=False)
-            self.rec.set_sinks(rr.GrpcSink(url), rr.FileSink(self.path), default_blueprint=blueprint)
-
-    def _fps(self) -> float:
-        rates = [cam.fps for cam in self.rig.cameras if getattr(cam, "fps", None)]
-        return float(max(rates)) if rates else DEFAULT_FPS
+            self.rec.set_sinks(rr.GrpcSink(self.url), rr.FileSink(self.path), default_blueprint=blueprint)
 
     def _log_static(self) -> None:
         rec = self.rec
         # Styles shared by all instances of an entity: logged once, static; a one-element
         # batch applies to every instance, so the frames carry no constant columns.
         rec.log(bp.MEASUREMENTS, rr.Points3D.from_fields(colors=[MEASUREMENT_RGBA], radii=[-2.0]), static=True)
-        rec.log(bp.TRUTH, rr.Points3D.from_fields(colors=[TRUTH_RGBA], radii=[-3.0]), static=True)
         rec.log(bp.TRAILS, rr.LineStrips3D.from_fields(radii=[-1.5]), static=True)
         rec.log(bp.VELOCITIES, rr.Arrows3D.from_fields(radii=[-1.0]), static=True)
         rec.log(bp.ELLIPSOIDS, rr.Ellipsoids3D.from_fields(line_radii=[-0.75]), static=True)
-        rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # the 3D view's origin
         rec.log(bp.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         centers = np.array([cam.center_world for cam in self.rig.cameras])
         extent = float(np.max(np.linalg.norm(centers - centers.mean(axis=0), axis=1))) if len(centers) > 1 else 0.0
         plane_m = float(np.clip(0.5 * extent, 0.2, 5.0)) if extent > 0 else 1.0
         for cam in self.rig.cameras:
             # OpenCV extrinsics x_cam = R X_world + t: the transform maps parent (world) to child (camera).
-            rec.log(
-                bp.camera_path(cam.name),
-                rr.Transform3D(translation=np.asarray(cam.t), mat3x3=np.asarray(cam.R), relation=rr.TransformRelation.ChildFromParent),
-                static=True,
-            )
-            rec.log(
-                bp.image_path(cam.name),
-                rr.Pinhole(image_from_camera=np.asarray(cam.K), resolution=[cam.width, cam.height], image_plane_distance=plane_m),
-                static=True,
-            )
+            pose = rr.Transform3D(translation=np.asarray(cam.t), mat3x3=np.asarray(cam.R), relation=rr.TransformRelation.ChildFromParent)
+            rec.log(bp.camera_path(cam.name), pose, static=True)
+            pinhole = rr.Pinhole(image_from_camera=np.asarray(cam.K), resolution=[cam.width, cam.height], image_plane_distance=plane_m)
+            rec.log(bp.image_path(cam.name), pinhole, static=True)
 
     def _log_truth(self, truth: Any) -> None:
         frames = _get(truth, "frame").astype(np.int64)
@@ -394,125 +465,105 @@ class RerunSink:
         pos = _get(truth, "position").astype(np.float64).reshape(-1, 3)[order]
         starts = np.flatnonzero(np.r_[True, frames[1:] != frames[:-1]]) if frames.size else np.zeros(0, int)
         lengths = np.diff(np.r_[starts, frames.size])
-        self.rec.send_columns(
-            bp.TRUTH,
-            indexes=[rr.TimeColumn(bp.FRAME_TIMELINE, sequence=frames[starts]), rr.TimeColumn(bp.TIME_TIMELINE, duration=times[starts])],
-            columns=rr.Points3D.columns(positions=pos, labels=np.char.add("truth ", np.char.mod("%d", ids))).partition(lengths),
-        )
+        self.rec.log(bp.TRUTH, rr.Points3D.from_fields(colors=[TRUTH_RGBA], radii=[-3.0]), static=True)
+        labels = np.char.add("truth ", np.char.mod("%d", ids))
+        columns = rr.Points3D.columns(positions=pos, labels=labels).partition(lengths)
+        self.rec.send_columns(bp.TRUTH, indexes=_time_columns(frames[starts], times[starts]), columns=columns)
 
     # ---- per frame
 
     def log_frame(self, detections: FrameDetections, result: FrameResult) -> None:
-        """Record one frame. Reads its inputs only; safe to call with any tracker output."""
+        """Record one frame. Reads its inputs only (copies what it keeps)."""
         if self._closed:
-            raise RuntimeError("RerunSink.log_frame called after close()")
+            raise RuntimeError("log_frame called after close()")
         frame, time_s = int(result.frame), float(result.time_s)
-        self._log_detections(detections, result, frame, time_s)
-        self._log_tracks(result, frame, time_s)
+        tracks = _TrackRows.of(result)
+        boxes = {name: _BoxRows.of(name, view, result) for name, view in detections.views.items()}
+        measurements = np.array(result.measurements_world, dtype=np.float32).reshape(-1, 3)
+        self._frames.append((frame, time_s))
+        self._tracks.append(tracks)
         self._events.extend(result.events)
         if self.live:
-            if self._events:
-                self._send_events()
-            if len(self._series) and time_s - self._series.start_time_s >= self.plot_flush_secs:
-                self._send_series()
+            self._log_live(frame, time_s, tracks, boxes, measurements)
+        else:
+            self._measurements.append(measurements)
+            for name, rows in boxes.items():
+                entry = self._boxes.setdefault(name, ([], []))
+                entry[0].append(len(self._frames) - 1)
+                entry[1].append(rows)
 
-    def _log_detections(self, detections: FrameDetections, result: FrameResult, frame: int, time_s: float) -> None:
-        emit = self._emitter.emit
-        for name, view in detections.views.items():
-            assigned = np.asarray(result.assignments.get(name, np.full(len(view), -1)), dtype=np.int64)
-            if assigned.shape != (len(view),):
-                raise ValueError(f"assignments[{name!r}] has shape {assigned.shape}, expected ({len(view)},)")
-            colors = np.tile(UNASSIGNED_RGBA, (len(view), 1))
-            hit = assigned >= 0
-            colors[hit, :3] = track_rgb(assigned[hit])
-            colors[hit, 3] = 255
-            fields = {
-                "centers": np.asarray(view.centers_px, dtype=np.float32).reshape(-1, 2),
-                "half_sizes": 0.5 * np.asarray(view.sizes_px, dtype=np.float32).reshape(-1, 2),
-                "colors": colors,
-                "labels": np.char.mod("%.2f", np.asarray(view.scores, dtype=np.float64)),
-            }
-            emit(bp.detections_path(name), rr.Boxes2D, frame, time_s, fields)
-        meas = np.asarray(result.measurements_world, dtype=np.float32).reshape(-1, 3)
-        emit(
-            bp.MEASUREMENTS,
-            rr.Points3D,
-            frame,
-            time_s,
-            {"positions": meas},
-        )
-
-    def _log_tracks(self, result: FrameResult, frame: int, time_s: float) -> None:
-        emit = self._emitter.emit
-        ids = np.asarray(result.track_ids, dtype=np.int64)
-        status = np.asarray(result.status, dtype=np.int64)
-        states = np.asarray(result.states, dtype=np.float64).reshape(-1, 6)
-        pos, vel = states[:, POS], states[:, VEL]
-        colors = track_rgba(ids, status)
-        labels = track_labels(ids, status)
-        emit(bp.TRACKS, rr.Points3D, frame, time_s, {"positions": pos.astype(np.float32), "colors": colors, "radii": track_radii(status), "labels": labels})
-        order = np.argsort(ids, kind="stable")
-        strips, rows = trail_segments(self._prev_ids, self._prev_pos, ids, pos)
-        self._prev_ids, self._prev_pos = ids[order], pos[order]
-        emit(bp.TRAILS, rr.LineStrips3D, frame, time_s, {"strips": strips.astype(np.float32), "colors": colors[rows]})
-        emit(
-            bp.VELOCITIES,
-            rr.Arrows3D,
-            frame,
-            time_s,
-            {"origins": pos.astype(np.float32), "vectors": (vel * self.velocity_arrow_secs).astype(np.float32), "colors": colors},
-        )
-        cov = np.asarray(result.covariances, dtype=np.float64).reshape(-1, 6, 6)[:, POS, POS]
-        half, quat, valid = covariance_ellipsoids(cov, n_sigma=2.0)
-        emit(
-            bp.ELLIPSOIDS,
-            rr.Ellipsoids3D,
-            frame,
-            time_s,
-            {
-                "centers": pos[valid].astype(np.float32),
-                "half_sizes": half[valid].astype(np.float32),
-                "quaternions": quat[valid].astype(np.float32),
-                "colors": colors[valid],
-            },
-        )
-        self._buffer_series(frame, time_s, ids, pos, vel, np.asarray(result.nis, dtype=np.float64))
-
-    def _buffer_series(self, frame: int, time_s: float, ids: np.ndarray, pos: np.ndarray, vel: np.ndarray, nis: np.ndarray) -> None:
-        s = self._series
-        if not len(s):
-            s.start_time_s = time_s
-        s.frames.append(np.full(ids.size, frame, dtype=np.int64))
-        s.times.append(np.full(ids.size, time_s))
-        s.ids.append(ids)
-        s.values["range"].append(np.linalg.norm(pos - self.rig_center_world, axis=1))
-        s.values["speed"].append(np.linalg.norm(vel, axis=1))
-        s.values["altitude"].append(pos[:, 2].copy())
-        s.values["nis"].append(nis.reshape(ids.size))
+    def _log_live(self, frame: int, time_s: float, tracks: _TrackRows, boxes: dict[str, _BoxRows], measurements: np.ndarray) -> None:
+        """One ``log`` per entity with all of the frame's instances; time series every few seconds."""
+        rec = self.rec
+        rec.set_time(bp.FRAME_TIMELINE, sequence=frame)
+        rec.set_time(bp.TIME_TIMELINE, duration=time_s)
+        for name, box_rows in boxes.items():
+            rec.log(bp.detections_path(name), rr.Boxes2D.from_fields(**box_fields(box_rows)))
+        rec.log(bp.MEASUREMENTS, rr.Points3D(positions=measurements))
+        fields = track_fields(tracks, velocity_arrow_secs=self.velocity_arrow_secs)
+        for path, (archetype, values, _) in fields.items():
+            rec.log(path, archetype(**values))
+        pos = tracks.states[:, POS]
+        strips, rows = trail_segments(self._prev_ids, self._prev_pos, tracks.ids, pos)
+        order = np.argsort(tracks.ids, kind="stable")
+        self._prev_ids, self._prev_pos = tracks.ids[order], pos[order]
+        rec.log(bp.TRAILS, rr.LineStrips3D(strips=strips.astype(np.float32), colors=fields[bp.TRACKS][1]["colors"][rows]))
+        if self._events:
+            self._send_events()
+        if time_s - self._frames[0][1] >= self.plot_flush_secs:
+            self._send_series()
 
     # ---- columnar sends
 
-    def _send_series(self) -> None:
-        s, self._series = self._series, _SeriesBuffer.empty()
-        if not len(s):
+    def _send_offline(self) -> None:
+        """Everything buffered, one ``send_columns`` per entity, one partition per frame."""
+        if not self._frames:
             return
-        ids = np.concatenate(s.ids)
-        order = np.argsort(ids, kind="stable")  # keeps frame order within a track
-        ids, frames, times = ids[order], np.concatenate(s.frames)[order], np.concatenate(s.times)[order]
-        values = {m: np.concatenate(v)[order] for m, v in s.values.items()}
+        frames = np.array([f for f, _ in self._frames], dtype=np.int64)
+        times = np.array([t for _, t in self._frames])
+        tracks = _TrackRows.concat(self._tracks)
+        row_frame = np.repeat(np.arange(frames.size), [p.ids.size for p in self._tracks])
+        index = _time_columns(frames, times)
+        fields = track_fields(tracks, velocity_arrow_secs=self.velocity_arrow_secs)
+        for path, (archetype, values, mask) in fields.items():
+            lengths = np.bincount(row_frame if mask is None else row_frame[mask], minlength=frames.size)
+            self.rec.send_columns(path, indexes=index, columns=archetype.columns(**values).partition(lengths))
+        strips, rows = bulk_trail_segments(tracks.ids, row_frame, tracks.states[:, POS])
+        trail_columns = rr.LineStrips3D.columns(strips=strips.astype(np.float32), colors=fields[bp.TRACKS][1]["colors"][rows])
+        self.rec.send_columns(bp.TRAILS, indexes=index, columns=trail_columns.partition(np.bincount(row_frame[rows], minlength=frames.size)))
+        meas_lengths = [m.shape[0] for m in self._measurements]
+        meas_columns = rr.Points3D.columns(positions=np.concatenate(self._measurements)).partition(meas_lengths)
+        self.rec.send_columns(bp.MEASUREMENTS, indexes=index, columns=meas_columns)
+        for name, (frame_idx, parts) in self._boxes.items():
+            columns = rr.Boxes2D.columns(**box_fields(_BoxRows.concat(parts))).partition([len(p.scores) for p in parts])
+            self.rec.send_columns(bp.detections_path(name), indexes=_time_columns(frames[frame_idx], times[frame_idx]), columns=columns)
+        self._measurements.clear()
+        self._boxes.clear()
+
+    def _send_series(self) -> None:
+        """Per track and metric, one ``send_columns`` of the rows not sent yet."""
+        if not self._tracks:
+            return
+        tracks = _TrackRows.concat(self._tracks)
+        lengths = [p.ids.size for p in self._tracks]
+        frames = np.repeat([f for f, _ in self._frames], lengths).astype(np.int64)
+        times = np.repeat([t for _, t in self._frames], lengths).astype(np.float64)
+        self._frames, self._tracks = [], []
+        order = np.argsort(tracks.ids, kind="stable")  # keeps frame order within a track
+        ids, frames, times = tracks.ids[order], frames[order], times[order]
+        values = {m: v[order] for m, v in series_values(tracks, self.rig_center_world).items()}
         starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]]) if ids.size else np.zeros(0, int)
         for lo, hi in zip(starts, np.r_[starts[1:], ids.size]):
-            self._style_series(int(ids[lo]))
+            track_id = int(ids[lo])
+            self._style_series(track_id)
+            all_rows = _time_columns(frames[lo:hi], times[lo:hi])  # shared by the metrics
             for metric, vals in values.items():
                 v = vals[lo:hi]
                 keep = np.isfinite(v)  # NIS is NaN when the track was not updated
                 if not keep.any():
                     continue
-                self.rec.send_columns(
-                    bp.plot_path(metric, int(ids[lo])),
-                    indexes=[rr.TimeColumn(bp.FRAME_TIMELINE, sequence=frames[lo:hi][keep]), rr.TimeColumn(bp.TIME_TIMELINE, duration=times[lo:hi][keep])],
-                    columns=rr.Scalars.columns(scalars=v[keep]),
-                )
+                index = all_rows if keep.all() else _time_columns(frames[lo:hi][keep], times[lo:hi][keep])
+                self.rec.send_columns(bp.plot_path(metric, track_id), indexes=index, columns=rr.Scalars.columns(scalars=v[keep]))
 
     def _style_series(self, track_id: int) -> None:
         if track_id in self._styled_ids:
@@ -526,22 +577,16 @@ class RerunSink:
         events, self._events = self._events, []
         if not events:
             return
-        self.rec.send_columns(
-            bp.EVENTS,
-            indexes=[
-                rr.TimeColumn(bp.FRAME_TIMELINE, sequence=[e.frame for e in events]),
-                rr.TimeColumn(bp.TIME_TIMELINE, duration=[e.time_s for e in events]),
-            ],
-            columns=rr.TextLog.columns(text=[event_text(e) for e in events], level=[EVENT_LEVELS.get(e.kind, "INFO") for e in events]),
-        )
+        columns = rr.TextLog.columns(text=[event_text(e) for e in events], level=[EVENT_LEVELS.get(e.kind, "INFO") for e in events])
+        self.rec.send_columns(bp.EVENTS, indexes=_time_columns([e.frame for e in events], [e.time_s for e in events]), columns=columns)
 
     # ---- images (hook for a later issue)
 
-    def log_image(self, camera: str, frame: int, time_s: float, image: np.ndarray | bytes, *, color_model: str | None = None) -> None:
-        """Log one camera image at ``/world/cameras/<camera>/image``.
+    def log_image(self, camera: str, frame: int, time_s: float, image: np.ndarray | bytes, *, color_model: Any = None) -> None:
+        """Log one camera image at ``/world/cameras/<camera>/image`` (at once, in both strategies).
 
         ``image``: an (H, W[, C]) array (``color_model`` e.g. ``"BGR"`` for OpenCV frames)
-        or encoded bytes (JPEG/PNG). Logged immediately in both strategies.
+        or encoded bytes (JPEG/PNG).
         """
         self.rec.set_time(bp.FRAME_TIMELINE, sequence=int(frame))
         self.rec.set_time(bp.TIME_TIMELINE, duration=float(time_s))
@@ -549,8 +594,6 @@ class RerunSink:
             self.rec.log(bp.image_path(camera), rr.EncodedImage(contents=bytes(image)))
         else:
             self.rec.log(bp.image_path(camera), rr.Image(image, color_model=color_model))
-        if isinstance(self._emitter, _Live):
-            self._emitter._time = (int(frame), float(time_s))
 
     # ---- end
 
@@ -559,15 +602,193 @@ class RerunSink:
         if self._closed:
             return
         self._closed = True
-        self._emitter.send(self.rec)
+        if not self.live:
+            self._send_offline()
         self._send_series()
         self._send_events()
         self.rec.flush()
         if self.mode != "serve":  # a served recording must stay reachable until the process ends
             self.rec.disconnect()
 
-    def __enter__(self) -> "RerunSink":
+    def __enter__(self) -> RerunLogger:  # noqa: PYI034 (final class in practice)
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _check_options(mode: str, path: str | Path | None, trail_secs: float) -> None:
+    if mode not in MODES:
+        raise InputError(f"rerun mode must be one of {', '.join(MODES)}, got {mode!r}")
+    if not (np.isfinite(trail_secs) and trail_secs > 0):
+        raise InputError(f"trail_secs must be a positive number of seconds, got {trail_secs!r}")
+    if mode == "serve" and path is not None:
+        raise InputError("rerun mode 'serve' cannot also write an .rrd file; use 'connect' or 'file'")
+
+
+def _rig_fps(rig: Any) -> float:
+    rates = [cam.fps for cam in rig.cameras if getattr(cam, "fps", None)]
+    return float(max(rates)) if rates else DEFAULT_FPS
+
+
+# --------------------------------------------------------------------------- the sink
+
+
+class RerunSink:
+    """Log a tracking run to Rerun: a file, a spawned viewer, a remote viewer, or a server.
+
+    Parameters
+    ----------
+    rig : ``geometry.rig.Rig``; each camera needs ``name, width, height, K, R, t, center_world``.
+    mode : ``"file"`` (write ``path``), ``"spawn"`` (start a local viewer), ``"connect"``
+        (stream to a viewer at ``url``, default local), ``"serve"`` (own gRPC server;
+        ``self.url`` says where; it lives until the process ends).
+    path : .rrd file; required for ``"file"``; with ``"spawn"``/``"connect"`` the stream is
+        also written there. Checked at once (``InputError``).
+    url : viewer address for ``"connect"`` (``rerun+http://host:9876/proxy``).
+    live : per-frame logging (module docstring); default ``mode != "file"``.
+    trail_secs : length of the visible trail, s (a viewer time window on the trail entity).
+    truth : optional ground truth with columns ``frame, time_s, drone_id, position (T, 3)``
+        (a ``read_truth`` dict or a ``TruthTable``); drawn under ``/truth/drones``.
+    velocity_arrow_secs : arrows show ``velocity * velocity_arrow_secs`` (m).
+    plot_flush_secs : live: the time series are sent once they span this long (one
+        ``send_columns`` per track and metric; the plots lag by at most this much).
+    background : live only (default True): log from a worker process, so that the
+        tracking process only copies each frame into a queue. The worker blocks the
+        caller only when ``queue_frames`` frames are waiting.
+    """
+
+    def __init__(
+        self,
+        rig: Any,
+        *,
+        mode: Mode = "file",
+        path: str | Path | None = None,
+        url: str | None = None,
+        application_id: str = "swarmtrack",
+        trail_secs: float = 3.0,
+        truth: Any = None,
+        live: bool | None = None,
+        velocity_arrow_secs: float = 1.0,
+        plot_flush_secs: float = 2.0,
+        background: bool = True,
+        queue_frames: int = 256,
+    ) -> None:
+        _check_options(mode, path, trail_secs)
+        self.mode = mode
+        self.live = (mode != "file") if live is None else bool(live)
+        self.background = bool(background and self.live)
+        self.path = check_rrd_path(path) if (mode == "file" or path is not None) else None
+        options: dict[str, Any] = {
+            "mode": mode, "path": self.path, "url": url, "application_id": application_id, "trail_secs": trail_secs,
+            "truth": truth, "live": self.live, "velocity_arrow_secs": velocity_arrow_secs, "plot_flush_secs": plot_flush_secs,
+        }  # fmt: skip
+        self._worker: _Worker | None = None
+        self._logger: RerunLogger | None = None
+        if self.background:
+            self._worker = _Worker(rig, options, queue_frames)
+            self.url = self._worker.url
+        else:
+            self._logger = RerunLogger(rig, **options)
+            self.url = self._logger.url
+
+    def log_frame(self, detections: FrameDetections, result: FrameResult) -> None:
+        """Record one frame; reads its inputs only."""
+        if self._worker is not None:
+            self._worker.send(("frame", detections, result))
+        elif self._logger is not None:
+            self._logger.log_frame(detections, result)
+
+    def log_image(self, camera: str, frame: int, time_s: float, image: np.ndarray | bytes, *, color_model: Any = None) -> None:
+        """Log one camera image (see ``RerunLogger.log_image``)."""
+        if self._worker is not None:
+            self._worker.send(("image", camera, frame, time_s, image, color_model))
+        elif self._logger is not None:
+            self._logger.log_image(camera, frame, time_s, image, color_model=color_model)
+
+    def close(self) -> None:
+        """Flush everything; for a file, it is complete when this returns."""
+        if self._worker is not None:
+            self._worker.close(wait=self.mode != "serve")
+        elif self._logger is not None:
+            self._logger.close()
+
+    def __enter__(self) -> RerunSink:  # noqa: PYI034
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# --------------------------------------------------------------------------- background worker
+
+
+class _Worker:
+    """A child process that owns the Rerun stream (a ``RerunLogger`` with ``live=True``).
+
+    Frames travel pickled through a bounded queue: the tracking process pays only the copy,
+    and Rerun's Python-side conversions run on another core.
+    """
+
+    def __init__(self, rig: Any, options: dict[str, Any], queue_frames: int) -> None:
+        ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds Rerun threads
+        self._inbox: Any = ctx.Queue(maxsize=max(1, int(queue_frames)))
+        replies: Any = ctx.Queue()
+        self._process = ctx.Process(target=_worker_main, args=(rig, options, self._inbox, replies), daemon=True, name="swarmtrack-rerun")
+        self._process.start()
+        try:
+            kind, value = replies.get(timeout=_WORKER_START_SECS)
+        except queue.Empty:
+            self._process.terminate()
+            raise RuntimeError(f"the Rerun worker did not start within {_WORKER_START_SECS:.0f} s") from None
+        if kind == "error":
+            self._process.join(timeout=5)
+            raise _worker_error(value)
+        self.url: str | None = value
+        self._closed = False
+
+    def send(self, message: tuple[Any, ...]) -> None:
+        if self._closed:
+            raise RuntimeError("log_frame called after close()")
+        if not self._process.is_alive():
+            raise RuntimeError(f"the Rerun worker exited (code {self._process.exitcode})")
+        self._inbox.put(message)
+
+    def close(self, *, wait: bool) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._inbox.put(("close",))
+        if wait:
+            self._process.join()
+            if self._process.exitcode != 0:
+                raise RuntimeError(f"the Rerun worker failed (exit code {self._process.exitcode}); see its stderr")
+
+
+_WORKER_START_SECS = 60.0
+
+
+def _worker_error(text: str) -> Exception:
+    kind, _, message = text.partition(": ")
+    return InputError(message) if kind == "InputError" else RuntimeError(f"Rerun worker: {text}")
+
+
+def _worker_main(rig: Any, options: dict[str, Any], inbox: Any, replies: Any) -> None:
+    """Entry point of the worker process."""
+    try:
+        logger = RerunLogger(rig, **{**options, "live": True})
+    except Exception as err:  # noqa: BLE001 (any failure is reported to the parent, which raises it)
+        replies.put(("error", f"{type(err).__name__}: {err}"))
+        return
+    replies.put(("ready", logger.url))
+    while True:
+        message = inbox.get()
+        if message[0] == "frame":
+            logger.log_frame(message[1], message[2])
+        elif message[0] == "image":
+            logger.log_image(*message[1:5], color_model=message[5])
+        else:
+            break
+    logger.close()
+    if logger.mode == "serve":
+        threading.Event().wait()  # keep serving; the daemon process ends with its parent

@@ -38,6 +38,11 @@ def assign(
     -------
     (matched_rows, matched_cols) : int64 arrays of equal length, sorted by row.
 
+    Raises
+    ------
+    ValueError
+        Inputs not 1-D of equal length, or a non-finite ``miss_cost``.
+
     >>> assign(np.array([0, 0, 1]), np.array([0, 1, 0]), np.array([1.0, 2.0, 1.5]), miss_cost=10.0)
     (array([0, 1]), array([1, 0]))
     >>> assign(np.array([], int), np.array([], int), np.array([]), miss_cost=1.0)
@@ -48,6 +53,9 @@ def assign(
     costs = np.asarray(costs, dtype=float)
     if not (rows.shape == cols.shape == costs.shape and rows.ndim == 1):
         raise ValueError(f"rows, cols, costs must be 1-D of equal length, got {rows.shape}, {cols.shape}, {costs.shape}")
+    if not np.isfinite(miss_cost):
+        # An infinite miss cost would turn every gain into -inf, which scipy rejects.
+        raise ValueError(f"miss_cost must be a finite number, got {miss_cost}")
     keep = np.isfinite(costs) & (costs < miss_cost)
     rows, cols, gains = rows[keep], cols[keep], costs[keep] - miss_cost  # gains < 0
     if rows.size == 0:
@@ -127,6 +135,8 @@ def gate_pairs_mahalanobis(
     -------
     (row_idx, det_idx, d2) for every pair with ``d2 < gate_chi2``.
     """
+    if (row_group is None) != (col_group is None):
+        raise ValueError("row_group and col_group must be given together (or neither)")
     T, D = predicted_px.shape[0], detections_px.shape[0]
     if T == 0 or D == 0:
         e = np.zeros(0, dtype=np.int64)

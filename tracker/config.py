@@ -4,9 +4,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
+import numpy as np
 from scipy.stats import chi2
 
 from geometry.errors import InputError
+
+_INT_FIELDS = ("confirm_hits", "confirm_window", "iekf_iterations")
+# Infinity is a meaningful setting for limits (never retire, no range limit), not for noises.
+_FINITE_FIELDS = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "epipolar_gate_sigmas", "size_ratio_sigma")
 
 
 @dataclass(frozen=True)
@@ -29,6 +34,8 @@ class TrackerConfig:
     iekf_iterations : relinearisations of the image-space update (1 = plain EKF).
     epipolar_gate_sigmas : leftover stereo pairs must lie within this many pixel sigmas
         of each other's epipolar line.
+    size_ratio_sigma : relative std of detection box sizes, for the stereo size cue
+        (0 turns the cue off).
     """
 
     pixel_sigma_px: float = 1.0
@@ -45,14 +52,23 @@ class TrackerConfig:
     max_range_m: float = 1000.0
     iekf_iterations: int = 2
     epipolar_gate_sigmas: float = 4.0
+    size_ratio_sigma: float = 0.3
 
     def __post_init__(self) -> None:
         positive = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "max_coast_secs",
                     "max_range_m", "epipolar_gate_sigmas", "reacquire_max_dist_m")
         for f in fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, float) and value != value:
+            integral = f.name in _INT_FIELDS
+            allowed = (int, np.integer) if integral else (int, float, np.integer, np.floating)
+            if isinstance(value, bool) or not isinstance(value, allowed):
+                kind = "an integer" if integral else "a number"
+                raise InputError(f"tracker config {f.name}: must be {kind}, got {value!r}")
+            if value != value:
                 raise InputError(f"tracker config {f.name}: must be a number, got nan")
+        for name in _FINITE_FIELDS:
+            if not np.isfinite(getattr(self, name)):
+                raise InputError(f"tracker config {name}: must be finite, got {getattr(self, name)}")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise InputError(f"tracker config {name}: must be > 0, got {getattr(self, name)}")
@@ -64,7 +80,7 @@ class TrackerConfig:
                 f"got {self.confirm_hits}/{self.confirm_window}")
         if self.iekf_iterations < 1:
             raise InputError(f"tracker config iekf_iterations: must be >= 1, got {self.iekf_iterations}")
-        for name in ("tentative_max_coast_secs", "reacquire_secs", "min_range_m"):
+        for name in ("tentative_max_coast_secs", "reacquire_secs", "min_range_m", "size_ratio_sigma"):
             if getattr(self, name) < 0:
                 raise InputError(f"tracker config {name}: must be >= 0, got {getattr(self, name)}")
         if self.min_range_m >= self.max_range_m:

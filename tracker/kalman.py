@@ -73,7 +73,9 @@ def iterated_update(
     z : (N, m) measurements; entries where ``valid`` is False are ignored.
     measure : ``measure(positions (K, 3), rows (K,)) -> (h (K, m), J (K, m, 3))``, the
         predicted measurement of the given track rows and its Jacobian w.r.t. position.
-    R : (m, m) measurement noise (block diagonal between invalid and valid entries).
+        It should return NaN where the measurement is undefined (a point behind a
+        camera); a relinearisation there is skipped (the row keeps its previous iterate).
+    R : (m, m) or (N, m, m) measurement noise (block diagonal between invalid and valid entries).
     valid : (N, m) bool, which measurement entries exist (default: all).
     first : optional precomputed ``measure`` at the prediction (saves one evaluation).
     iterations : linearisations (1 = plain EKF). Rows whose step changes the predicted
@@ -99,10 +101,18 @@ def iterated_update(
         v = None if valid is None else valid[redo]
         if v is not None:
             J = np.where(v[..., None], J, 0.0)
+        r_i = _masked(z[redo] - h, v)
+        # An iterate where the measurement is undefined (NaN, e.g. behind a camera) keeps
+        # the previous one: one bad row must not spoil the batch (np.linalg.inv raises).
+        finite = np.all(np.isfinite(r_i), axis=1) & np.all(np.isfinite(J), axis=(1, 2))
+        if not np.all(finite):
+            redo, x_i, r_i, J = redo[finite], x_i[finite], r_i[finite], J[finite]
+            if redo.size == 0:
+                break
         Hi = _position_jacobian(J, n)
         # y = z - h(x_i) - H (x_pred - x_i): the Gauss-Newton step written as a KF update.
-        y = _masked(z[redo] - h, v) - np.einsum("nij,nj->ni", Hi, x[redo] - x_i)
-        x_new, P_new, _ = update(x[redo], P[redo], y, Hi, R)
+        y = r_i - np.einsum("nij,nj->ni", Hi, x[redo] - x_i)
+        x_new, P_new, _ = update(x[redo], P[redo], y, Hi, R[redo] if R.ndim == 3 else R)
         moved = _relinearise_needed(x_i[:, :3], x_new[:, :3], J, relin_tol)
         x_post[redo], P_post[redo] = x_new, P_new
         redo = redo[moved]

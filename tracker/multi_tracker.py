@@ -17,6 +17,7 @@ Per frame (time from the frame's timestamp, never its index):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Iterable, Iterator
 
 import numpy as np
@@ -56,7 +57,7 @@ class MultiDroneTracker:
         self._R_px = np.eye(2) * cfg.pixel_sigma_px**2
         self._matcher = LeftoverMatcher(
             self._cameras, pixel_sigma_px=cfg.pixel_sigma_px, gate_sigmas=cfg.epipolar_gate_sigmas,
-            min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m,
+            min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m, size_ratio_sigma=cfg.size_ratio_sigma,
         )
         self._tracks = TrackTable.empty()
         self._dormant = TrackTable.empty()  # retired confirmed tracks, state at last_update_s
@@ -64,6 +65,7 @@ class MultiDroneTracker:
         self._time: float | None = None
         self._frame: int | None = None
         self._alive_rows = np.zeros(0, np.int64)
+        self._merged_var: np.ndarray | None = None
 
     # ------------------------------------------------------------------ public API
     def run(self, frames: Iterable[FrameDetections]) -> Iterator[FrameResult]:
@@ -78,17 +80,20 @@ class MultiDroneTracker:
         views = self._views(frame)
         events: list[TrackEvent] = []
         track_dets, projections = self._associate(views)
-        nis, nis_dof, masks = self._update(track_dets, views, projections)
+        merge = self._merge_split_views(track_dets, views, projections)
+        nis, nis_dof, masks = self._update(merge.update_dets, views, projections)
+        masks = self._apply_merge(merge, masks, frame.frame, t, events)
         ids_assigned = self._tracks.ids.copy()
-        events += self._lifecycle(frame.frame, t, masks)
+        events += self._lifecycle(frame.frame, t, masks, merge.delete)
         alive = self._alive_rows
-        assignments = self._assignment_map(views, track_dets, ids_assigned, alive)
-        leftovers = self._leftovers(views, track_dets)
+        assigned = merge.assigned_dets if merge.assigned_dets is not None else track_dets
+        assignments = self._assignment_map(views, assigned, ids_assigned, alive)
+        leftovers = self._leftovers(views, assigned)
         candidates, n_new = self._spawn(frame.frame, t, leftovers, views, events, assignments)
         nis = np.concatenate([nis[alive], np.full(n_new, np.nan)])
         nis_dof = np.concatenate([nis_dof[alive], np.zeros(n_new, np.int64)])
         masks = np.concatenate([masks[alive], np.zeros(n_new, np.int64)])
-        measurements = self._measurements(views, track_dets, candidates) if self._report_measurements else np.zeros((0, 3))
+        measurements = self._measurements(views, assigned, candidates) if self._report_measurements else np.zeros((0, 3))
         tr = self._tracks
         return FrameResult(
             frame=frame.frame, time_s=t, track_ids=_readonly(tr.ids), status=_readonly(tr.status), states=_readonly(tr.x),
@@ -125,11 +130,12 @@ class MultiDroneTracker:
 
     def _associate(self, views) -> tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
         """(N, V) index of the detection each track got from each view (-1: none), and the
-        predicted ideal pixels and Jacobians ``{view: ((N, 2), (N, 2, 3))}`` computed on the way."""
+        predicted ideal pixels, Jacobians and in-image flags ``{view: ((N, 2), (N, 2, 3), (N,))}``."""
         tr = self._tracks
         N = len(tr)
         track_dets = np.full((N, len(self._cameras)), -1, dtype=np.int64)
         projections: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._merged_var = None
         if N == 0:
             return track_dets, projections
         seen = [(v, ideal) for v, dets, ideal in views if len(dets)]
@@ -137,17 +143,19 @@ class MultiDroneTracker:
             return track_dets, projections
         # All images at once: rows are (view, track) pairs, columns all detections of the frame.
         P_pos = tr.P[:, :3, :3]
-        uv_rows, S_rows, inside_rows = [], [], []
+        uv_rows, J_rows, S_rows, inside_rows = [], [], [], []
         for v, _ in seen:
             cam = self._cameras[v]
             uv, J, depth = cam.project_ideal_jacobian(tr.x[:, :3])
-            projections[v] = (uv, J)
             uv_rows.append(uv)
+            J_rows.append(J)
             S_rows.append(J @ P_pos @ np.swapaxes(J, 1, 2))
             inside_rows.append((depth > _MIN_DEPTH_M) & _in_image(uv, cam.width, cam.height, _VISIBLE_MARGIN_PX))
         uv = np.concatenate(uv_rows)
         S_inv, logdet, lam_max = _inverse_2x2(np.concatenate(S_rows) + self._R_px)
         inside = np.concatenate(inside_rows)
+        for k, (v, _) in enumerate(seen):
+            projections[v] = (uv_rows[k], J_rows[k], inside_rows[k])
         radius = np.where(inside, np.sqrt(self._gate2 * lam_max), np.nan)
         dets_px = np.concatenate([ideal for _, ideal in seen])
         det_view = np.repeat(np.arange(len(seen)), [len(ideal) for _, ideal in seen])
@@ -164,7 +172,32 @@ class MultiDroneTracker:
         for k, (v, _) in enumerate(seen):
             sel = view_local == k
             track_dets[mr[sel] % N, v] = md[sel] - det_offset[k]
+        self._merged_var = self._merged_blob_variance(ri, di, mr, md, uv, N, dets_px.shape[0], [v for v, _ in seen])
         return track_dets, projections
+
+    def _merged_blob_variance(self, ri, di, mr, md, uv, N: int, n_dets: int, views: list[int]) -> np.ndarray:
+        """(N, V) extra pixel variance for detections that may be two drones merged into one blob.
+
+        When a detection a track got also lies in the gate of another track that got
+        nothing in that view, the blob is likely both drones: its centre is biased by up to
+        half their predicted separation, so the owner's update gets that much more variance
+        (the other track simply coasts in that view) — this keeps crossing tracks from
+        bending toward each other and swapping.
+        """
+        extra = np.zeros((N, len(self._cameras)))
+        if mr.size == 0:
+            return extra
+        owner = np.full(n_dets, -1, dtype=np.int64)
+        owner[md] = mr
+        got = np.zeros(uv.shape[0], bool)
+        got[mr] = True
+        contested = (~got[ri]) & (owner[di] >= 0)
+        for row, det in zip(ri[contested], di[contested]):
+            own = owner[det]
+            sep2 = float(np.sum((uv[row] - uv[own]) ** 2))
+            v = views[own // N]
+            extra[own % N, v] = max(extra[own % N, v], sep2 / 4.0)
+        return extra
         tentative = tr.status == TrackStatus.TENTATIVE
         P_pos = tr.P[:, :3, :3]
         for v, dets, ideal in views:
@@ -211,6 +244,9 @@ class MultiDroneTracker:
                  np.concatenate([projections[v][1][rows] for v in cams], axis=1))
         measure = _stacked_projection([self._cameras[v] for v in cams])
         R = np.eye(2 * len(cams)) * self.config.pixel_sigma_px**2
+        extra = self._merged_var[np.ix_(rows, cams)] if self._merged_var is not None else None
+        if extra is not None and np.any(extra > 0):
+            R = R + np.repeat(extra, 2, axis=1)[:, :, None] * np.eye(2 * len(cams))
         x, P = self._tracks.x.copy(), self._tracks.P.copy()
         x[rows], P[rows], nis[rows] = kalman.iterated_update(
             x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations)
@@ -218,7 +254,85 @@ class MultiDroneTracker:
         self._tracks = self._tracks.with_(x=x, P=P)
         return nis, dof, masks
 
-    def _lifecycle(self, frame: int, t: float, masks: np.ndarray) -> list[TrackEvent]:
+    def _merge_split_views(self, track_dets: np.ndarray, views, projections) -> "_SplitMerge":
+        """Resolve pairs of tracks that each got one view of what is one drone.
+
+        A wrong stereo pairing (two drones on one epipolar line) makes a ghost track that
+        later keeps only one of its two detections; the drone's other view then feeds
+        another such track. When a track that got only view ``a`` (while predicted inside
+        ``b``) and a track that got only view ``b`` (predicted inside ``a``) hold detections
+        that are epipolar-consistent and triangulate to an admissible point, they are one
+        drone: the track whose prediction the point fits takes both detections and restarts
+        there; the other is deleted. When the point fits both (two real tracks side by side,
+        as in a crossing) nothing is merged.
+        """
+        N, V = track_dets.shape
+        got = track_dets >= 0
+        single = got.sum(axis=1) == 1
+        merge = _SplitMerge(update_dets=track_dets, rows=[], pairs=[], positions=[], covariances=[],
+                            delete=np.zeros(N, bool), partner=np.full(N, -1))
+        if N < 2 or single.sum() < 2:
+            return merge
+        ideal_by_view = {v: ideal for v, _, ideal in views}
+        dets = track_dets.copy()
+        for a, b, F in self._matcher.pairs:
+            if a not in projections or b not in projections:
+                continue
+            A = np.flatnonzero(single & got[:, a] & projections[b][2] & ~merge.delete)
+            B = np.flatnonzero(single & got[:, b] & projections[a][2] & ~merge.delete)
+            if A.size == 0 or B.size == 0:
+                continue
+            ia, ib, X, cov = self._matcher.pair_up(a, b, F, ideal_by_view[a][track_dets[A, a]], ideal_by_view[b][track_dets[B, b]])
+            for k in range(ia.size):
+                ta, tb = A[ia[k]], B[ib[k]]
+                fits = [r for r in (ta, tb) if self._point_fits(r, X[k], cov[k])]
+                if len(fits) != 1:
+                    # none: two drones that happen to share an epipolar line; both: two
+                    # real tracks close together (crossing, merged blobs) — leave them be.
+                    continue
+                keep = fits[0]
+                drop = tb if keep == ta else ta
+                dets[keep, a], dets[keep, b] = track_dets[ta, a], track_dets[tb, b]
+                dets[drop] = -1
+                merge.delete[drop] = True
+                merge.partner[drop] = keep
+                merge.rows.append(keep)
+                merge.pairs.append((a, b))
+                merge.positions.append(X[k])
+                merge.covariances.append(cov[k])
+        if merge.rows:
+            merge.assigned_dets = dets
+            update_dets = dets.copy()
+            update_dets[merge.rows] = -1  # restarted from the triangulation instead
+            merge.update_dets = update_dets
+        return merge
+
+    def _point_fits(self, row: int, position: np.ndarray, covariance: np.ndarray) -> bool:
+        """Whether a triangulated point lies inside the 3D gate of track ``row``'s prediction."""
+        diff = self._tracks.x[row, :3] - position
+        S = self._tracks.P[row, :3, :3] + covariance
+        return float(diff @ np.linalg.solve(S, diff)) < self._gate3
+
+    def _apply_merge(self, merge: "_SplitMerge", masks: np.ndarray, frame: int, t: float, events) -> np.ndarray:
+        if not merge.rows:
+            return masks
+        rows = np.asarray(merge.rows)
+        x, P = self._tracks.x.copy(), self._tracks.P.copy()
+        x[rows, :3] = np.asarray(merge.positions)
+        x[rows, 3:] = 0.0
+        P[rows] = 0.0
+        P[rows, :3, :3] = np.asarray(merge.covariances)
+        P[rows, 3:, 3:] = np.eye(3) * self.config.init_speed_std_mps**2
+        self._tracks = self._tracks.with_(x=x, P=P)
+        masks = masks.copy()
+        for r, (a, b) in zip(rows, merge.pairs):
+            masks[r] = (1 << a) | (1 << b)
+        for d in np.flatnonzero(merge.delete):
+            events.append(TrackEvent(t, frame, int(self._tracks.ids[d]), "deleted",
+                                     f"split view: its detection pairs with track {int(self._tracks.ids[merge.partner[d]])}'s"))
+        return masks
+
+    def _lifecycle(self, frame: int, t: float, masks: np.ndarray, force_delete: np.ndarray) -> list[TrackEvent]:
         cfg = self.config
         tr = self._tracks
         events: list[TrackEvent] = []
@@ -232,12 +346,13 @@ class MultiDroneTracker:
         tentative = status == TrackStatus.TENTATIVE
         confirm = tentative & (_popcount(hits) >= cfg.confirm_hits)
         since = t - last
-        drop_tentative = tentative & ~confirm & ((n_frames >= cfg.confirm_window) | (since > cfg.tentative_max_coast_secs))
+        confirm &= ~force_delete
+        drop_tentative = tentative & ~confirm & ~force_delete & ((n_frames >= cfg.confirm_window) | (since > cfg.tentative_max_coast_secs))
         was_confirmed = status == TrackStatus.CONFIRMED
         confirmed_like = ~tentative | confirm
         status[confirmed_like & updated] = TrackStatus.CONFIRMED
         status[confirmed_like & ~updated] = TrackStatus.COASTING
-        retire = confirmed_like & (since > cfg.max_coast_secs)
+        retire = confirmed_like & (since > cfg.max_coast_secs) & ~force_delete
         for i in np.flatnonzero(was_confirmed & ~updated & ~retire):
             events.append(TrackEvent(t, frame, int(tr.ids[i]), "coasting", "no detection in any camera"))
         for i in np.flatnonzero(drop_tentative):
@@ -246,7 +361,7 @@ class MultiDroneTracker:
         tr = tr.with_(status=status, hits=hits, n_frames=n_frames, last_update_s=last)
         if retire.any():
             self._retire(tr.select(retire), t, frame, events)
-        alive = ~(drop_tentative | retire)
+        alive = ~(drop_tentative | retire | force_delete)
         self._alive_rows = np.flatnonzero(alive)
         self._tracks = tr if alive.all() else tr.select(alive)
         new_confirmed = confirm[alive]
@@ -321,7 +436,9 @@ class MultiDroneTracker:
     def _spawn(self, frame: int, t: float, leftovers, views, events, assignments) -> tuple[object, int]:
         ideal_by_view = {v: ideal for v, _, ideal in views}
         left_px = [None if idx is None else ideal_by_view[v][idx] for v, idx in enumerate(leftovers)]
-        cand = self._matcher.match(left_px)
+        sizes = {v: np.sqrt(np.prod(dets.sizes_px, axis=1)) for v, dets, _ in views}
+        left_sizes = [None if idx is None else sizes[v][idx] for v, idx in enumerate(leftovers)]
+        cand = self._matcher.match(left_px, left_sizes)
         K = cand.positions_world.shape[0]
         if K == 0:
             return cand, 0
@@ -398,6 +515,20 @@ class MultiDroneTracker:
             X = triangulate(proj, pixels, refine_iters=2)
             pts.append(X[np.all(np.isfinite(X), axis=1)])
         return np.concatenate(pts)
+
+
+@dataclass
+class _SplitMerge:
+    """Outcome of ``_merge_split_views`` for one frame (rows index the live tracks)."""
+
+    update_dets: np.ndarray
+    rows: list
+    pairs: list
+    positions: list
+    covariances: list
+    delete: np.ndarray
+    partner: np.ndarray
+    assigned_dets: np.ndarray | None = None
 
 
 def _stacked_projection(cameras):

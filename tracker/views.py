@@ -46,33 +46,47 @@ class LeftoverMatcher:
         gate_sigmas: float,
         min_range_m: float,
         max_range_m: float,
+        size_ratio_sigma: float = 0.0,
     ) -> None:
         self._cameras = tuple(cameras)
         self._projections = np.stack([c.projection for c in cameras])
-        self._pairs = [(a, b, fundamental_matrix(cameras[a], cameras[b])) for a, b in combinations(range(len(cameras)), 2)]
+        self.pairs = [(a, b, fundamental_matrix(cameras[a], cameras[b])) for a, b in combinations(range(len(cameras)), 2)]
         self._sigma = pixel_sigma_px
+        self._size_sigma = size_ratio_sigma
+        self._epi_gate_sigmas = gate_sigmas
         self._epi_gate_px = gate_sigmas * pixel_sigma_px * np.sqrt(2.0)
-        self._reproj_gate_px = gate_sigmas * pixel_sigma_px * 1.5
+        # Third views are gated on the Mahalanobis distance of the reprojection (2 dof).
+        self._reproj_gate2 = gate_sigmas**2
         self._range = (min_range_m, max_range_m)
         self._center = np.mean([c.center_world for c in cameras], axis=0)
 
-    def match(self, ideal_px: Sequence[np.ndarray | None]) -> StereoCandidates:
-        """Candidates from per-view leftovers ``ideal_px[v]`` ((n_v, 2) ideal pixels or None)."""
+    def match(self, ideal_px: Sequence[np.ndarray | None], sizes_px: Sequence[np.ndarray | None] | None = None) -> StereoCandidates:
+        """Candidates from per-view leftovers ``ideal_px[v]`` ((n_v, 2) ideal pixels or None).
+
+        ``sizes_px[v]`` ((n_v,) box size, e.g. sqrt(w·h), 0 when unknown) adds the size
+        cue: one drone seen from two cameras has boxes whose size ratio is the inverse of
+        its depth ratio, which tells apart drones at different ranges on one epipolar line.
+        """
+        sizes_px = sizes_px if sizes_px is not None else [None] * len(ideal_px)
         V = len(self._cameras)
         used = [np.zeros(0 if p is None else len(p), dtype=bool) for p in ideal_px]
         rows: list[np.ndarray] = []
-        for a, b, F in self._pairs:
+        for a, b, F in self.pairs:
             if ideal_px[a] is None or ideal_px[b] is None:
                 continue
             ia, ib = np.flatnonzero(~used[a]), np.flatnonzero(~used[b])
             if ia.size == 0 or ib.size == 0:
                 continue
-            idx = self._match_pair(a, b, F, ideal_px[a][ia], ideal_px[b][ib])
+            others = [(v, ideal_px[v][~used[v]]) for v in range(V) if v not in (a, b) and ideal_px[v] is not None]
+            idx = self._match_pair(a, b, F, ideal_px[a][ia], ideal_px[b][ib],
+                                   None if sizes_px[a] is None else sizes_px[a][ia],
+                                   None if sizes_px[b] is None else sizes_px[b][ib], others)
             if idx.shape[0] == 0:
                 continue
             det = np.full((idx.shape[0], V), -1, dtype=np.int64)
             det[:, a], det[:, b] = ia[idx[:, 0]], ib[idx[:, 1]]
             self._attach_other_views(det, (a, b), ideal_px, used)
+            det = det[self._seen_where_expected(det, ideal_px)]
             for v in range(V):
                 hit = det[:, v] >= 0
                 used[v][det[hit, v]] = True
@@ -86,19 +100,118 @@ class LeftoverMatcher:
         ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(cov), axis=(1, 2))
         return StereoCandidates(X[ok], cov[ok], det[ok])
 
-    def _match_pair(self, a: int, b: int, F: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
+    def _match_pair(self, a: int, b: int, F: np.ndarray, pa: np.ndarray, pb: np.ndarray, sa=None, sb=None,
+                    others=None) -> np.ndarray:
         """(K, 2) local indices of matched (a, b) leftovers."""
+        ma, mb, _ = self._pair_candidates(a, b, F, pa, pb, sa, sb, others)
+        return np.stack([ma, mb], axis=1)
+
+    def pair_up(self, a: int, b: int, F: np.ndarray, pa: np.ndarray, pb: np.ndarray):
+        """Match ideal pixels ``pa`` of view a to ``pb`` of view b one-to-one.
+
+        Returns (ia, ib, positions (K, 3), covariances (K, 3, 3)) of the admissible matches.
+        """
+        ma, mb, X = self._pair_candidates(a, b, F, pa, pb)
+        cov = triangulation_covariance(self._projections[[a, b]], X, pixel_sigma_px=self._sigma)
+        ok = np.all(np.isfinite(cov), axis=(1, 2))
+        return ma[ok], mb[ok], X[ok], cov[ok]
+
+    def _pair_candidates(self, a, b, F, pa, pb, sa=None, sb=None, others=None):
         dist = epipolar_distances(F, pa, pb)
         ra, rb = np.nonzero(dist < self._epi_gate_px)
+        e = np.zeros(0, dtype=np.int64)
         if ra.size == 0:
-            return np.zeros((0, 2), dtype=np.int64)
+            return e, e.copy(), np.zeros((0, 3))
         pixels = np.stack([pa[ra], pb[rb]], axis=1)
         X = triangulate(self._projections[[a, b]], pixels, refine_iters=2)
         ok = self._admissible(X, (a, b))
-        ra, rb = ra[ok], rb[ok]
+        ra, rb, X = ra[ok], rb[ok], X[ok]
         cost = (dist[ra, rb] / self._sigma) ** 2
-        ma, mb = assign(ra, rb, cost, miss_cost=(self._epi_gate_px / self._sigma) ** 2)
-        return np.stack([ma, mb], axis=1)
+        if sa is not None and sb is not None and self._size_sigma > 0:
+            size_cost = self._size_cost(X, a, b, sa[ra], sb[rb])
+            keep = size_cost < self._epi_gate_sigmas**2
+            ra, rb, X, cost = ra[keep], rb[keep], X[keep], cost[keep] + size_cost[keep]
+        if others:
+            cost = cost + self._other_view_cost(X, (a, b), others)
+        ma, mb = assign(ra, rb, cost, miss_cost=2.0 * (self._epi_gate_px / self._sigma) ** 2)
+        # the chosen pairs' points, looked up by (ra, rb) position
+        lookup = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(ra, rb))}
+        sel = np.array([lookup[(int(i), int(j))] for i, j in zip(ma, mb)], dtype=np.int64)
+        return ma, mb, X[sel] if sel.size else np.zeros((0, 3))
+
+    def _other_view_cost(self, X: np.ndarray, pair: tuple[int, int], others) -> np.ndarray:
+        """Support of each pair's point from the other views: squared Mahalanobis distance of
+        its reprojection to the nearest free detection, capped at the gate (a point that
+        projects into a view with no detection near it pays the full gate). With three or
+        more cameras this is what separates true pairs from pairings of two drones that
+        share an epipolar line (formation rows), which two views alone cannot tell apart.
+        """
+        from scipy.spatial import cKDTree
+
+        out = np.zeros(X.shape[0])
+        if X.shape[0] == 0:
+            return out
+        cov = triangulation_covariance(self._projections[list(pair)], X, pixel_sigma_px=self._sigma)
+        for v, free_px in others:
+            cam = self._cameras[v]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv, J, depth = cam.project_ideal_jacobian(X)
+                S = J @ cov @ np.swapaxes(J, 1, 2) + np.eye(2) * self._sigma**2
+            inside = (depth > 0) & np.all(np.isfinite(S), axis=(1, 2)) & (uv[:, 0] >= 0) & (uv[:, 0] <= cam.width) \
+                & (uv[:, 1] >= 0) & (uv[:, 1] <= cam.height)
+            best = np.full(X.shape[0], self._reproj_gate2)
+            rows = np.flatnonzero(inside)
+            if rows.size and free_px.shape[0]:
+                lam = np.linalg.eigvalsh(S[rows])[:, -1]
+                hits = cKDTree(free_px).query_ball_point(uv[rows], np.sqrt(self._reproj_gate2 * lam))
+                counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
+                if counts.sum():
+                    k = np.repeat(np.arange(rows.size), counts)
+                    j = np.fromiter((i for h in hits for i in h), dtype=np.int64, count=int(counts.sum()))
+                    nu = free_px[j] - uv[rows[k]]
+                    d2 = np.einsum("ki,kij,kj->k", nu, np.linalg.inv(S[rows[k]]), nu)
+                    np.minimum.at(best, rows[k], np.minimum(d2, self._reproj_gate2))
+            out += np.where(inside, best, 0.0)
+        return out
+
+    def _seen_where_expected(self, det: np.ndarray, ideal_px) -> np.ndarray:
+        """(K,) keep candidates that every delivered view they project into also detected.
+
+        Only applies with three or more delivered views; a two-view candidate that a third
+        camera should have seen but did not is more likely a wrong pairing than a miss.
+        """
+        delivered = [v for v in range(len(self._cameras)) if ideal_px[v] is not None]
+        if len(delivered) < 3 or det.shape[0] == 0:
+            return np.ones(det.shape[0], bool)
+        pixels, valid = self._gather(det, ideal_px)
+        X = triangulate(self._projections, pixels, valid=valid, refine_iters=1)
+        keep = np.ones(det.shape[0], bool)
+        for v in delivered:
+            missing = det[:, v] < 0
+            if not missing.any():
+                continue
+            cam = self._cameras[v]
+            rows = np.flatnonzero(missing & np.all(np.isfinite(X), axis=1))
+            keep[rows] &= ~cam.is_visible(X[rows], margin_px=5.0)
+        return keep
+
+    def _size_cost(self, X: np.ndarray, a: int, b: int, size_a: np.ndarray, size_b: np.ndarray) -> np.ndarray:
+        """Squared normalised mismatch of ``ln(size_a/size_b)`` against ``ln(depth_b/depth_a)``.
+
+        Box sizes carry relative noise ``size_ratio_sigma`` plus about one pixel of
+        quantisation; boxes of unknown size (0) cost nothing.
+        """
+        za = X @ self._cameras[a].R[2] + self._cameras[a].t[2]
+        zb = X @ self._cameras[b].R[2] + self._cameras[b].t[2]
+        known = (size_a > 0) & (size_b > 0)
+        out = np.zeros(X.shape[0])
+        if not np.any(known):
+            return out
+        sa, sb = size_a[known], size_b[known]
+        mismatch = np.log(sa / sb) - np.log(zb[known] / za[known])
+        var = 2 * self._size_sigma**2 + 1.0 / sa**2 + 1.0 / sb**2
+        out[known] = mismatch**2 / var
+        return out
 
     def _admissible(self, X: np.ndarray, views: Sequence[int]) -> np.ndarray:
         ok = np.all(np.isfinite(X), axis=1)
@@ -109,21 +222,35 @@ class LeftoverMatcher:
         return ok & (rng >= self._range[0]) & (rng <= self._range[1])
 
     def _attach_other_views(self, det: np.ndarray, pair: tuple[int, int], ideal_px, used) -> None:
-        """Give each candidate the nearest unused leftover of every other view within the gate."""
+        """Give each candidate the best unused leftover of every other view within the gate.
+
+        The gate is on the Mahalanobis distance with ``S = J Cov(X) J' + σ² I``: a point
+        triangulated from one pair is uncertain mostly along its range, which reprojects
+        into another view as several pixels (3 px at 10-30 m for a 2 m baseline), well
+        above the detection noise, so a fixed pixel radius misses many true third views.
+        Points behind camera ``v`` (whose projection flips sign) are never attached to it.
+        """
         others = [v for v in range(len(self._cameras)) if v not in pair and ideal_px[v] is not None]
         if not others:
             return
         pixels, valid = self._gather(det, ideal_px)
         X = triangulate(self._projections, pixels, valid=valid, refine_iters=2)
+        cov = triangulation_covariance(self._projections, X, pixel_sigma_px=self._sigma, valid=valid)
         for v in others:
             free = np.flatnonzero(~used[v])
             if free.size == 0:
                 continue
-            proj = self._cameras[v].project_ideal(X)
-            d = np.linalg.norm(proj[:, None, :] - ideal_px[v][free][None, :, :], axis=2)
-            r, c = np.nonzero(d < self._reproj_gate_px)
-            mr, mc = assign(r, c, d[r, c], miss_cost=self._reproj_gate_px)
-            det[mr, v] = free[mc]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv, J, depth = self._cameras[v].project_ideal_jacobian(X)
+                S = J @ cov @ np.swapaxes(J, 1, 2) + np.eye(2) * self._sigma**2
+            ok = np.flatnonzero((depth > 0) & np.all(np.isfinite(S), axis=(1, 2)) & np.all(np.isfinite(uv), axis=1))
+            if ok.size == 0:
+                continue
+            nu = ideal_px[v][free][None, :, :] - uv[ok][:, None, :]  # (K_ok, n_free, 2)
+            d2 = np.einsum("kdi,kij,kdj->kd", nu, np.linalg.inv(S[ok]), nu)
+            r, c = np.nonzero(d2 < self._reproj_gate2)
+            mr, mc = assign(r, c, d2[r, c], miss_cost=self._reproj_gate2)
+            det[ok[mr], v] = free[mc]
 
     def _gather(self, det: np.ndarray, ideal_px) -> tuple[np.ndarray, np.ndarray]:
         K, V = det.shape

@@ -24,8 +24,19 @@ from geometry.errors import InputError
 from geometry.rig import Rig
 from swarmtrack import formats
 from swarmtrack.recording import build_recording_from_files
-from swarmtrack.rerun_sink import RerunSink, check_rrd_path, covariance_ellipsoids, track_rgb
-from tracker.types import CameraDetections, FrameDetections, FrameResult, TrackEvent, TrackStatus
+from swarmtrack.rerun_sink import (
+    RerunSink,
+    check_rrd_path,
+    covariance_ellipsoids,
+    track_rgb,
+)
+from tracker.types import (
+    CameraDetections,
+    FrameDetections,
+    FrameResult,
+    TrackEvent,
+    TrackStatus,
+)
 
 N_FRAMES = 20
 CONF, COAST, TENT = TrackStatus.CONFIRMED, TrackStatus.COASTING, TrackStatus.TENTATIVE
@@ -42,7 +53,7 @@ def _strict(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def make_rig() -> Rig:
     target = (0.0, 60.0, 20.0)
-    kw = dict(focal_px=900.0, width=1280, height=720, fps=25.0)
+    kw = {"focal_px": 900.0, "width": 1280, "height": 720, "fps": 25.0}
     return Rig((look_at_camera("left", (-4.0, 0.0, 1.0), target, **kw), look_at_camera("right", (4.0, 0.0, 1.0), target, **kw)))
 
 
@@ -68,7 +79,7 @@ def make_run(rig: Rig, seed: int = 7) -> list[tuple[FrameDetections, FrameResult
     run = []
     for f in range(N_FRAMES):
         t = float(times[f])
-        ids = np.array([i for i in (1, 2, 3) if track_status(i, f) is not None], dtype=np.int64)
+        ids = np.array([i for i in (3, 1, 2) if track_status(i, f) is not None], dtype=np.int64)  # unsorted on purpose
         status = np.array([track_status(int(i), f) for i in ids], dtype=np.int8)
         pos = np.stack([np.array([3.0 * i, 55.0 + 0.5 * f, 18.0 + i + 0.1 * f]) for i in ids])
         vel = rng.normal(0.0, 2.0, (ids.size, 3))
@@ -92,6 +103,11 @@ def make_run(rig: Rig, seed: int = 7) -> list[tuple[FrameDetections, FrameResult
             nis, np.full(ids.size, 4), np.full(ids.size, 3), assignments, pos + rng.normal(0, 0.1, pos.shape), tuple(events),
         )
         run.append((FrameDetections(f, t, views), result))
+    for det, res in run:  # the sink only observes: any write into its inputs raises
+        arrays = [v for v in vars(res).values() if isinstance(v, np.ndarray)] + list(res.assignments.values())
+        arrays += [a for view in det.views.values() for a in vars(view).values()]
+        for a in arrays:
+            a.setflags(write=False)
     return run
 
 
@@ -106,8 +122,8 @@ def make_truth(run: list[tuple[FrameDetections, FrameResult]]) -> dict[str, np.n
     }
 
 
-def write(path: Path, rig: Rig, run: list, *, live: bool, truth: dict | None = None) -> Path:
-    with RerunSink(rig, mode="file", path=path, live=live, truth=truth, trail_secs=1.0) as sink:
+def write(path: Path, rig: Rig, run: list, *, live: bool, background: bool = True, truth: dict | None = None) -> Path:
+    with RerunSink(rig, mode="file", path=path, live=live, background=background, truth=truth, trail_secs=1.0) as sink:
         for det, res in run:
             sink.log_frame(det, res)
     return path
@@ -159,11 +175,14 @@ def run(rig: Rig) -> list:
     return make_run(rig)
 
 
-@pytest.fixture(scope="module", params=[False, True], ids=["offline", "live"])
+@pytest.fixture(scope="module", params=["offline", "live", "live-in-process"])
 def recording(request: pytest.FixtureRequest, rig: Rig, run: list, tmp_path_factory: pytest.TempPathFactory) -> Recording:
+    """The same run through each strategy: bulk columns at close; per-frame logging in a
+    worker process (the default live path, frames pickled across); per-frame in-process."""
     rr.set_strict_mode(True)
     path = tmp_path_factory.mktemp("rrd") / "run.rrd"
-    return Recording(write(path, rig, run, live=request.param, truth=make_truth(run)))
+    live, background = request.param != "offline", request.param == "live"
+    return Recording(write(path, rig, run, live=live, background=background, truth=make_truth(run)))
 
 
 # ----------------------------------------------------------------------------- tests
@@ -179,7 +198,7 @@ def test_entities_and_archetypes(recording: Recording) -> None:
     assert expected <= paths, sorted(expected - paths)
     kinds = {"Pinhole", "Transform3D", "Points3D", "Boxes2D", "Ellipsoids3D", "Arrows3D", "Scalars", "TextLog", "LineStrips3D", "ViewCoordinates"}
     assert {f"rerun.archetypes.{k}" for k in kinds} <= set(recording.schema.archetypes())
-    assert {"frame", "time"} <= {c.name for c in recording.schema.index_columns()}
+    assert {c.name for c in recording.schema.index_columns()} == {"frame", "time"}
     assert recording.reader.blueprints(), "the default blueprint must be in the file"
 
 
@@ -420,7 +439,8 @@ def test_recording_from_files(tmp_path: Path, rig: Rig, run: list) -> None:
     positions = rec.per_frame("/world/tracks", "Points3D:positions")
     labels = rec.per_frame("/world/tracks", "Points3D:labels")
     res = run[11][1]
-    reported = res.status != TENT
+    reported = np.flatnonzero(res.status != TENT)
+    reported = reported[np.argsort(res.track_ids[reported])]  # tracks.csv rows are sorted by id
     np.testing.assert_allclose(positions[11], res.states[reported, :3], rtol=1e-6)
     assert list(labels[11]) == [f"{i}{' coast' if s == COAST else ''}" for i, s in zip(res.track_ids[reported], res.status[reported])]
     text = rec.flat("/events", "TextLog:text")
@@ -428,7 +448,7 @@ def test_recording_from_files(tmp_path: Path, rig: Rig, run: list) -> None:
     assert any(t.startswith("track 2 coasting") for t in text[10])
     assert any(t.startswith("track 2 reacquired") for t in text[13])
     half = rec.per_frame("/world/ellipsoids", "Ellipsoids3D:half_sizes")
-    assert len(half[11]) == reported.sum()  # covariance columns present in the file
+    assert len(half[11]) == reported.size  # covariance columns present in the file
 
 
 def test_recording_from_files_checks_rrd_path_first(tmp_path: Path, rig: Rig) -> None:

@@ -1,0 +1,53 @@
+"""Tests for tracker.motion: the constant-velocity transition and its process noise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from filterpy.common import Q_discrete_white_noise
+
+from tracker.motion import cv_process_noise, cv_transition
+from tracker.types import POS, VEL
+
+
+@pytest.mark.parametrize("dt_secs", [1e-3, 1.0 / 30.0, 0.04, 0.1, 0.5, 1.0, 2.5])
+@pytest.mark.parametrize("accel_std_mps2", [0.1, 3.0, 12.5])
+def test_process_noise_equals_filterpy(dt_secs: float, accel_std_mps2: float) -> None:
+    expected = Q_discrete_white_noise(
+        dim=2, dt=dt_secs, var=accel_std_mps2**2, block_size=3, order_by_dim=False
+    )
+    Q = cv_process_noise(dt_secs, accel_std_mps2)
+    assert Q.shape == (6, 6)
+    np.testing.assert_allclose(Q, expected, rtol=1e-13, atol=0.0)
+
+
+def test_process_noise_is_the_covariance_of_a_constant_acceleration_step() -> None:
+    # Q = σ² G G' per axis with G = [dt²/2, dt]: one random constant acceleration per step.
+    rng = np.random.default_rng(3)
+    dt, sigma = 0.07, 2.0
+    a = rng.normal(0.0, sigma, size=(200_000, 3))
+    w = np.hstack([0.5 * dt * dt * a, dt * a])  # state increment from the acceleration alone
+    empirical = w.T @ w / w.shape[0]
+    Q = cv_process_noise(dt, sigma)
+    np.testing.assert_allclose(empirical, Q, atol=0.02 * np.abs(Q).max())
+
+
+def test_process_noise_is_symmetric_positive_semidefinite() -> None:
+    Q = cv_process_noise(0.2, 1.5)
+    np.testing.assert_array_equal(Q, Q.T)
+    assert np.linalg.eigvalsh(Q).min() > -1e-15
+
+
+def test_transition_propagates_constant_velocity_exactly() -> None:
+    rng = np.random.default_rng(11)
+    for dt in (0.0, 0.01, 1.0 / 30.0, 0.25, 3.0):
+        x = rng.normal(0.0, 10.0, size=6)
+        out = cv_transition(dt) @ x
+        np.testing.assert_allclose(out[POS], x[POS] + dt * x[VEL], rtol=1e-15, atol=1e-13)
+        np.testing.assert_array_equal(out[VEL], x[VEL])
+
+
+def test_transition_composes_over_time() -> None:
+    # F(a) F(b) = F(a + b): predicting in two steps equals one step over the sum.
+    np.testing.assert_allclose(cv_transition(0.3) @ cv_transition(0.45), cv_transition(0.75), atol=1e-15)
+    np.testing.assert_array_equal(cv_transition(0.0), np.eye(6))

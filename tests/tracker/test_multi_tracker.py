@@ -1,0 +1,174 @@
+"""Behaviour of MultiDroneTracker on small hand-built sequences (noise-controlled, seeded)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from geometry.builders import parallel_stereo_rig
+from geometry.errors import InputError
+from tracker.config import TrackerConfig
+from tracker.multi_tracker import MultiDroneTracker
+from tracker.types import CameraDetections, FrameDetections, TrackStatus
+
+RIG = parallel_stereo_rig(baseline_m=1.0, focal_px=960.0, width=1920, height=1080)
+
+
+def _frame(k: int, t: float, positions: np.ndarray, rng: np.random.Generator, *, sigma: float = 0.5,
+           hide: dict[str, np.ndarray] | None = None, cameras=("left", "right")) -> FrameDetections:
+    views = {}
+    for name in cameras:
+        cam = RIG.camera(name)
+        keep = cam.is_visible(positions)
+        if hide and name in hide:
+            keep &= ~hide[name]
+        px = cam.project(positions[keep]) + rng.normal(0.0, sigma, (int(keep.sum()), 2))
+        views[name] = CameraDetections(px, np.full((px.shape[0], 2), 8.0), np.ones(px.shape[0]))
+    return FrameDetections(frame=k, time_s=t, views=views)
+
+
+def _line_flight(n: int = 3, seconds: float = 4.0, fps: float = 30.0):
+    p0 = np.column_stack([np.linspace(-3, 3, n), np.full(n, 12.0), np.linspace(-1, 1, n)])
+    v = np.tile([0.5, 0.3, 0.0], (n, 1))
+    times = np.arange(int(seconds * fps)) / fps
+    return [(t, p0 + v * t) for t in times], v
+
+
+def _nearest_ids(result, truth_positions):
+    rep = result.reported()
+    d = np.linalg.norm(result.states[rep, None, :3] - truth_positions[None], axis=2)
+    return result.track_ids[rep][d.argmin(axis=0)], d.min(axis=0)
+
+
+def test_tracks_are_confirmed_after_m_of_n_and_follow_the_drones():
+    rng = np.random.default_rng(0)
+    cfg = TrackerConfig(pixel_sigma_px=0.5, confirm_hits=3, confirm_window=5)
+    tracker = MultiDroneTracker(RIG, cfg)
+    flight, v = _line_flight()
+    results = [tracker.step(_frame(k, t, p, rng)) for k, (t, p) in enumerate(flight)]
+    assert not results[1].reported().any()  # 2 stereo hits: still tentative
+    assert results[2].reported().sum() == 3  # the third hit confirms
+    ids, dist = _nearest_ids(results[-1], flight[-1][1])
+    assert len(set(ids.tolist())) == 3 and np.all(dist < 0.3)
+    for r in results[10:]:  # the same three IDs throughout
+        assert set(r.track_ids[r.reported()].tolist()) == set(ids.tolist())
+    vel = results[-1].states[results[-1].reported(), 3:]
+    assert np.allclose(vel, v[0], atol=0.25)
+
+
+def test_one_camera_keeps_a_confirmed_track_alive_with_its_id():
+    rng = np.random.default_rng(1)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5, max_coast_secs=0.5))
+    flight, _ = _line_flight(n=2, seconds=5.0)
+    hidden = np.array([True, False])
+    ids_before = None
+    for k, (t, p) in enumerate(flight):
+        gap = 1.5 <= t < 3.5  # 2 s without the right camera for drone 0: longer than max_coast
+        r = tracker.step(_frame(k, t, p, rng, hide={"right": hidden} if gap else None))
+        ids, dist = _nearest_ids(r, p) if r.reported().sum() == 2 else (None, None)
+        if t < 1.5 and ids is not None:
+            ids_before = ids
+        if gap and t > 1.6:
+            assert ids is not None and np.array_equal(ids, ids_before), f"t={t:.2f}: IDs changed"
+            assert dist[0] < 1.0
+            row = np.flatnonzero(r.track_ids == ids[0])[0]
+            assert r.status[row] == TrackStatus.CONFIRMED and r.camera_masks[row] == 0b01  # left only
+    assert ids_before is not None
+
+
+def test_time_comes_from_timestamps_not_frame_counts():
+    """A track coasts by seconds: two frames 2 s apart retire it; 60 fast frames of 0.5 s do not."""
+    rng = np.random.default_rng(2)
+    flight, _ = _line_flight(n=1, seconds=1.0)
+    cfg = TrackerConfig(pixel_sigma_px=0.5, max_coast_secs=1.0, reacquire_secs=0.0)
+
+    slow = MultiDroneTracker(RIG, cfg)
+    for k, (t, p) in enumerate(flight):
+        slow.step(_frame(k, t, p, rng))
+    last_t = flight[-1][0]
+    empty = {"left": CameraDetections.empty(), "right": CameraDetections.empty()}
+    r = slow.step(FrameDetections(frame=len(flight), time_s=last_t + 2.0, views=empty))
+    assert r.reported().sum() == 0
+    assert any(e.kind == "deleted" for e in r.events)
+
+    fast = MultiDroneTracker(RIG, cfg)
+    for k, (t, p) in enumerate(flight):
+        fast.step(_frame(k, t, p, rng))
+    for j in range(60):  # 60 empty frames within 0.5 s
+        r = fast.step(FrameDetections(frame=len(flight) + j, time_s=last_t + 0.5 * (j + 1) / 60, views=empty))
+    assert r.reported().sum() == 1 and r.status[r.reported()][0] == TrackStatus.COASTING
+
+
+def test_ids_are_never_reused():
+    rng = np.random.default_rng(3)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5, max_coast_secs=0.2, reacquire_secs=0.0))
+    seen: list[int] = []
+    t = 0.0
+    for burst in range(3):  # a drone appears, vanishes long enough to be deleted, appears elsewhere
+        p = np.array([[burst - 1.0, 10.0 + 3 * burst, 0.0]])
+        for k in range(10):
+            r = tracker.step(_frame(100 * burst + k, t, p, rng))
+            t += 1 / 30
+        seen.extend(r.track_ids[r.reported()].tolist())
+        t += 1.0
+    assert len(seen) == 3 and len(set(seen)) == 3 and seen == sorted(seen)
+
+
+def test_frames_may_hold_only_some_cameras():
+    rng = np.random.default_rng(4)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
+    flight, _ = _line_flight(n=2, seconds=2.0)
+    for k, (t, p) in enumerate(flight):
+        # the right camera runs at half the rate: every other frame has only the left view
+        cams = ("left", "right") if k % 2 == 0 else ("left",)
+        r = tracker.step(_frame(k, t, p, rng, cameras=cams))
+    ids, dist = _nearest_ids(r, flight[-1][1])
+    assert len(set(ids.tolist())) == 2 and np.all(dist < 0.5)
+
+
+def test_backwards_time_and_unknown_camera_are_input_errors():
+    rng = np.random.default_rng(5)
+    tracker = MultiDroneTracker(RIG)
+    p = np.array([[0.0, 10.0, 0.0]])
+    tracker.step(_frame(0, 1.0, p, rng))
+    with pytest.raises(InputError, match="before the previous frame"):
+        tracker.step(_frame(1, 0.5, p, rng))
+    bad = FrameDetections(frame=2, time_s=2.0, views={"middle": CameraDetections.empty()})
+    with pytest.raises(InputError, match="unknown camera 'middle'"):
+        tracker.step(bad)
+
+
+def test_empty_frames_and_an_empty_start_are_fine():
+    tracker = MultiDroneTracker(RIG)
+    r = tracker.step(FrameDetections(frame=0, time_s=0.0, views={}))
+    assert r.track_ids.size == 0 and r.states.shape == (0, 6) and r.covariances.shape == (0, 6, 6)
+
+
+def test_reacquired_track_keeps_its_id():
+    """A drone leaving the view and coming back where predicted gets its old ID back."""
+    rng = np.random.default_rng(6)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5, max_coast_secs=0.3, reacquire_secs=5.0))
+    v = np.array([1.0, 0.0, 0.0])
+    first_id = None
+    for k in range(150):
+        t = k / 30
+        p = np.array([[-2.0, 15.0, 0.0]]) + v * t
+        hide = {"left": np.array([1.0 <= t < 2.0]), "right": np.array([1.0 <= t < 2.0])}  # 1 s unseen
+        r = tracker.step(_frame(k, t, p, rng, hide=hide))
+        if k == 25:
+            first_id = int(r.track_ids[r.reported()][0])
+    assert first_id is not None
+    assert r.track_ids[r.reported()].tolist() == [first_id]
+
+
+def test_covariances_stay_symmetric_positive_definite():
+    rng = np.random.default_rng(7)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
+    flight, _ = _line_flight(n=4, seconds=3.0)
+    for k, (t, p) in enumerate(flight):
+        hide = {"right": rng.random(4) < 0.3, "left": rng.random(4) < 0.1}
+        r = tracker.step(_frame(k, t, p, rng, hide=hide))
+        P = r.covariances
+        assert np.allclose(P, np.swapaxes(P, 1, 2), atol=1e-12)
+        if P.shape[0]:
+            assert np.linalg.eigvalsh(P).min() > 0
