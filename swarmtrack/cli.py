@@ -115,10 +115,11 @@ def _add_scenario_options(p: argparse.ArgumentParser, *, duration_default: float
     g.add_argument("--range", type=_pair, dest="range_m", metavar="LO,HI", help="drone range band from the rig, m")
     g.add_argument("--merge-px", type=float, dest="merge_px", help="drones closer than this in an image merge (default 3)")
     g.add_argument("--drop-prob", type=float, dest="drop_prob", help="probability a camera drops a frame (default 0)")
+    g.add_argument("--n-cameras", type=int, dest="n_cameras", help="lightshow-1000 only: 2 or 3 cameras (default 3)")
 
 
 _SCENARIO_KEYS = ("pixel_sigma_px", "p_detect", "clutter_per_image", "duration_s", "fps", "n_drones",
-                  "range_m", "merge_px", "drop_prob")
+                  "range_m", "merge_px", "drop_prob", "n_cameras")
 
 
 def _add_tracker_options(p: argparse.ArgumentParser) -> None:

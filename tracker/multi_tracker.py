@@ -60,7 +60,8 @@ class MultiDroneTracker:
             min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m, size_ratio_sigma=cfg.size_ratio_sigma,
         )
         self._tracks = TrackTable.empty()
-        self._dormant = TrackTable.empty()  # retired confirmed tracks, state at last_update_s
+        self._dormant = TrackTable.empty()  # retired confirmed tracks
+        self._dormant_state_s = np.zeros(0)  # time each dormant state refers to (its retirement)
         self._next_id = 1
         self._time: float | None = None
         self._frame: int | None = None
@@ -86,7 +87,10 @@ class MultiDroneTracker:
         ids_assigned = self._tracks.ids.copy()
         events += self._lifecycle(frame.frame, t, masks, merge.delete)
         alive = self._alive_rows
-        assigned = merge.assigned_dets if merge.assigned_dets is not None else track_dets
+        assigned = (merge.assigned_dets if merge.assigned_dets is not None else track_dets).copy()
+        dead = np.ones(assigned.shape[0], bool)
+        dead[alive] = False
+        assigned[dead] = -1  # detections of tracks deleted this frame are free again
         assignments = self._assignment_map(views, assigned, ids_assigned, alive)
         leftovers = self._leftovers(views, assigned)
         candidates, n_new = self._spawn(frame.frame, t, leftovers, views, events, assignments)
@@ -198,25 +202,6 @@ class MultiDroneTracker:
             v = views[own // N]
             extra[own % N, v] = max(extra[own % N, v], sep2 / 4.0)
         return extra
-        tentative = tr.status == TrackStatus.TENTATIVE
-        P_pos = tr.P[:, :3, :3]
-        for v, dets, ideal in views:
-            if len(dets) == 0:
-                continue
-            cam = self._cameras[v]
-            uv, J, depth = cam.project_ideal_jacobian(tr.x[:, :3])
-            projections[v] = (uv, J)
-            S = J @ P_pos @ np.swapaxes(J, 1, 2) + self._R_px
-            S_inv, logdet, lam_max = _inverse_2x2(S)
-            inside = (depth > _MIN_DEPTH_M) & _in_image(uv, cam.width, cam.height, _VISIBLE_MARGIN_PX)
-            radius = np.where(inside, np.sqrt(self._gate2 * lam_max), np.nan)
-            ti, di, d2 = gate_pairs_mahalanobis(uv, S_inv, radius, ideal, gate_chi2=self._gate2)
-            # Confirmed tracks outbid tentative ones: a penalty of one gate width.
-            cost = d2 + logdet[ti] + self._gate2 * tentative[ti]
-            miss = 2.0 * self._gate2 + (float(logdet[inside].max()) if np.any(inside) else 0.0) + 1.0
-            mt, md = assign(ti, di, cost, miss_cost=miss, shape=(N, len(dets)))
-            track_dets[mt, v] = md
-        return track_dets, projections
 
     def _update(self, track_dets: np.ndarray, views, projections) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Image-space update of every track that got detections; returns NIS, its dof, camera masks.
@@ -372,10 +357,12 @@ class MultiDroneTracker:
 
     def _retire(self, retired: TrackTable, t: float, frame: int, events: list[TrackEvent]) -> None:
         for i in range(len(retired)):
-            events.append(TrackEvent(t, frame, int(retired.ids[i]), "coasting",
-                                     f"retired after {self.config.max_coast_secs:g} s unobserved; re-acquirable"))
+            events.append(TrackEvent(t, frame, int(retired.ids[i]), "lost",
+                                     f"unobserved for {self.config.max_coast_secs:g} s; re-acquirable for "
+                                     f"{self.config.reacquire_secs:g} s"))
         if self.config.reacquire_secs > 0:
             self._dormant = self._dormant.concat(retired)
+            self._dormant_state_s = np.concatenate([self._dormant_state_s, np.full(len(retired), t)])
         else:
             for i in range(len(retired)):
                 events.append(TrackEvent(t, frame, int(retired.ids[i]), "deleted", "unobserved too long"))
@@ -387,6 +374,7 @@ class MultiDroneTracker:
         for i in np.flatnonzero(expired):
             events.append(TrackEvent(t, frame, int(self._dormant.ids[i]), "deleted", "not re-acquired"))
         self._dormant = self._dormant.select(~expired)
+        self._dormant_state_s = self._dormant_state_s[~expired]
 
     def _confirm(self, rows: np.ndarray, t: float, frame: int) -> list[TrackEvent]:
         """Confirm tentative tracks; hand a retired track's ID to one that continues it."""
@@ -409,7 +397,7 @@ class MultiDroneTracker:
             return {}
         x_d, P_d = np.empty_like(dm.x), np.empty_like(dm.P)
         for k in range(len(dm)):  # each dormant track has its own gap
-            dt = t - dm.last_update_s[k]
+            dt = t - self._dormant_state_s[k]
             x_d[k:k + 1], P_d[k:k + 1] = kalman.predict(dm.x[k:k + 1], dm.P[k:k + 1], cv_transition(dt),
                                                         cv_process_noise(dt, self.config.accel_std_mps2))
         new = self._tracks.select(rows)
@@ -420,7 +408,9 @@ class MultiDroneTracker:
         r, c = np.nonzero((d2 < self._gate6) & (dist < self.config.reacquire_max_dist_m))
         mr, mc = assign(r, c, d2[r, c], miss_cost=self._gate6)
         result = {int(rows[a]): int(dm.ids[b]) for a, b in zip(mr, mc)}
-        self._dormant = dm.select(np.setdiff1d(np.arange(len(dm)), mc))
+        rest = np.setdiff1d(np.arange(len(dm)), mc)
+        self._dormant = dm.select(rest)
+        self._dormant_state_s = self._dormant_state_s[rest]
         return result
 
     def _leftovers(self, views, track_dets: np.ndarray) -> list[np.ndarray | None]:
@@ -442,7 +432,7 @@ class MultiDroneTracker:
         K = cand.positions_world.shape[0]
         if K == 0:
             return cand, 0
-        keep = ~self._explained(cand.positions_world, cand.covariances)
+        keep = ~self._explained(cand.positions_world, cand.covariances, t)
         if not np.any(keep):
             return cand, 0
         pos, cov, det = cand.positions_world[keep], cand.covariances[keep], cand.det_index[keep]
@@ -465,9 +455,14 @@ class MultiDroneTracker:
                 assignments[name][leftovers[v][det[k, v]]] = ids[k]
         return cand, n
 
-    def _explained(self, positions: np.ndarray, covariances: np.ndarray) -> np.ndarray:
-        """(K,) True where a candidate lies inside the 3-sigma-ish gate of an existing track."""
+    def _explained(self, positions: np.ndarray, covariances: np.ndarray, t: float) -> np.ndarray:
+        """(K,) True where a candidate lies inside the 3D gate of a track observed this frame.
+
+        Coasting tracks do not count: their covariance has grown, and a drone that really
+        is there should get a track rather than wait for them to retire.
+        """
         tr = self._tracks
+        tr = tr.select(tr.last_update_s >= t) if len(tr) else tr
         K = positions.shape[0]
         if len(tr) == 0:
             return np.zeros(K, bool)
@@ -487,7 +482,7 @@ class MultiDroneTracker:
 
     def _assignment_map(self, views, track_dets: np.ndarray, ids_assigned: np.ndarray, alive: np.ndarray) -> dict[str, np.ndarray]:
         """Camera name -> track ID per detection (-1: none), with IDs as they stand after lifecycle."""
-        final_ids = ids_assigned.copy()
+        final_ids = np.full(ids_assigned.shape, -1, dtype=np.int64)  # deleted this frame: unassigned
         final_ids[alive] = self._tracks.ids[: alive.size]  # re-acquisition may have changed some
         out = {}
         for v, dets, _ in views:

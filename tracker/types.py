@@ -65,7 +65,8 @@ STATUS_NAMES = {TrackStatus.TENTATIVE: "tentative", TrackStatus.CONFIRMED: "conf
 
 @dataclass(frozen=True)
 class TrackEvent:
-    """A lifecycle event: ``kind`` is one of born, confirmed, coasting, reacquired, deleted."""
+    """A lifecycle event: ``kind`` is one of born, confirmed, coasting, lost (retired, still
+    re-acquirable), reacquired, deleted."""
 
     time_s: float
     frame: int

@@ -274,6 +274,20 @@ def test_an_undefined_relinearisation_keeps_the_previous_iterate() -> None:
     assert_rel_close(P_got, np.concatenate([P_ekf, P_it]), rel=1e-12)
 
 
+def test_per_track_noise_in_the_iterated_update_equals_one_call_per_track() -> None:
+    # R (N, m, m): a different noise per track, and only some rows relinearised.
+    truth, x, P, z = _new_track_prior()
+    x, P, z = np.repeat(x, 3, 0), np.repeat(P, 3, 0), np.repeat(z, 3, 0)
+    x[1, :3] = truth + np.array([0.001, 0.0, 0.0])  # nearly right: no relinearisation
+    x[2, 0] += 0.6
+    R = np.stack([R_PX * s for s in (1.0, 4.0, 0.25)])
+    got = kalman.iterated_update(x, P, z, measure, R, iterations=3)
+    for i in range(3):
+        want = kalman.iterated_update(x[i:i + 1], P[i:i + 1], z[i:i + 1], measure, R[i], iterations=3)
+        for a, b in zip(got, want):
+            assert_rel_close(a[i:i + 1], b, rel=1e-12)
+
+
 # ---------------------------------------------------------------- covariance invariants
 @settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(

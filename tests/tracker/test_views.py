@@ -22,24 +22,28 @@ def matcher(cameras, *, min_range_m: float = 0.5, max_range_m: float = 500.0) ->
                            min_range_m=min_range_m, max_range_m=max_range_m)
 
 
-def separated_points(rng: np.random.Generator, n: int, cameras, *, y_range=(10.0, 30.0)) -> np.ndarray:
-    """n points seen by every camera, well apart in every image.
+def separated_points(rng: np.random.Generator, n: int, cameras, *, hidden_from=(), y_range=(10.0, 30.0),
+                     apart_from: np.ndarray | None = None) -> np.ndarray:
+    """n points seen by every camera in ``cameras`` (none in ``hidden_from``), well apart.
 
     The stereo pair is rectified (horizontal epipolar lines), so points are kept 25 px
-    apart in image rows, which no noise brings within the epipolar gate of another.
+    apart in image rows, which no noise brings within the epipolar gate of another; in
+    the top camera they are kept 25 px apart too.
     """
     points: list[np.ndarray] = []
+    earlier = np.zeros((0, 3)) if apart_from is None else apart_from
     while len(points) < n:
         X = np.array([rng.uniform(-6, 8), rng.uniform(*y_range), rng.uniform(-3, 3)])
         if not all(cam.is_visible(X[None], margin_px=10.0)[0] for cam in cameras):
             continue
-        if points:
-            others = np.array(points)
+        if any(cam.is_visible(X[None], margin_px=-30.0)[0] for cam in hidden_from):
+            continue
+        others = np.vstack([earlier] + points) if points or earlier.size else np.zeros((0, 3))
+        if others.shape[0]:
             v = CAMERAS_2[0].project_ideal(np.vstack([others, X]))[:, 1]
             if np.min(np.abs(v[:-1] - v[-1])) < 25.0:
                 continue
-            if len(cameras) > 2 and np.min(np.linalg.norm(
-                    TOP.project_ideal(others) - TOP.project_ideal(X[None]), axis=1)) < 25.0:
+            if np.min(np.linalg.norm(TOP.project_ideal(others) - TOP.project_ideal(X[None]), axis=1)) < 25.0:
                 continue
         points.append(X)
     return np.array(points)
@@ -86,20 +90,36 @@ def test_third_view_is_attached() -> None:
     assert np.trace(cand.covariances, axis1=1, axis2=2).sum() < np.trace(two.covariances, axis1=1, axis2=2).sum()
 
 
-def test_third_view_only_missing_where_the_camera_lacks_the_point() -> None:
+def test_third_view_missing_only_where_that_camera_cannot_see_the_point() -> None:
     rng = np.random.default_rng(8)
-    points = separated_points(rng, 6, CAMERAS_3)
+    seen = separated_points(rng, 4, CAMERAS_3)
+    unseen = separated_points(rng, 2, CAMERAS_2, hidden_from=(TOP,), y_range=(10.0, 12.0), apart_from=seen)
+    points = np.vstack([seen, unseen])
     views, orders = observe(rng, points, CAMERAS_3)
-    drop = orders[2][:2]  # the top camera misses two drones
-    keep = ~np.isin(orders[2], drop)
-    views[2] = views[2][keep]
-    top_truth = orders[2][keep]
+    keep = orders[2] < 4  # the top camera delivers only the points in its image
+    views[2], top_truth = views[2][keep], orders[2][keep]
     cand = matcher(CAMERAS_3).match(views)
     truth = orders[0][cand.det_index[:, 0]]
     assert sorted(truth.tolist()) == list(range(6))
+    np.testing.assert_array_equal(orders[1][cand.det_index[:, 1]], truth)
     has_top = cand.det_index[:, 2] >= 0
-    np.testing.assert_array_equal(has_top, ~np.isin(truth, drop))
+    np.testing.assert_array_equal(has_top, truth < 4)
     np.testing.assert_array_equal(top_truth[cand.det_index[has_top, 2]], truth[has_top])
+    _assert_within_noise(cand.positions_world, cand.covariances, points[truth])
+
+
+def test_pair_that_a_delivered_third_camera_should_have_seen_is_dropped() -> None:
+    # The matcher's rule (views.py, _seen_where_expected): with >= 3 delivered views, a
+    # two-view candidate inside a delivered image with no detection there is dropped.
+    rng = np.random.default_rng(9)
+    points = separated_points(rng, 5, CAMERAS_3)
+    views, orders = observe(rng, points, CAMERAS_3)
+    missed = orders[2][0]
+    views[2] = views[2][1:]
+    cand = matcher(CAMERAS_3).match(views)
+    truth = orders[0][cand.det_index[:, 0]]
+    assert sorted(truth.tolist()) == sorted(set(range(5)) - {missed})
+    assert np.all(cand.det_index >= 0)
 
 
 def test_points_behind_the_cameras_give_no_candidate() -> None:

@@ -1,0 +1,231 @@
+"""Benchmark of the core pipeline (issue 2): accuracy, identity, consistency and speed.
+
+Prints every figure of the issue's table next to its target. Run:
+
+    python benchmarks/bench_core.py            # everything (a few minutes)
+    python benchmarks/bench_core.py --quick    # accuracy cases only, one seed
+
+All runs are seeded; the tracker is told the scenario's pixel noise and uses its defaults
+otherwise. "Tracker core alone" times ``MultiDroneTracker.step`` over frames already in
+memory, on one core (the process is pinned to CPU 0 where the OS allows it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from geometry.triangulation import triangulate  # noqa: E402
+from scenarios.catalog import build_scenario  # noqa: E402
+from scenarios.metrics import evaluate, range_error_in_band  # noqa: E402
+from swarmtrack.pipeline import collect_tracks, frames_from_table  # noqa: E402
+from tracker.config import TrackerConfig  # noqa: E402
+from tracker.multi_tracker import MultiDroneTracker  # noqa: E402
+from tracker.types import CameraDetections, FrameDetections  # noqa: E402
+
+
+def run(name: str, seed: int, *, config: TrackerConfig | None = None, **overrides):
+    """Simulate, track in memory, evaluate. Returns (scenario, results, evaluation, tracker_secs)."""
+    s = build_scenario(name, seed=seed, **overrides)
+    params = s.meta["params"]
+    frames = list(frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=params["fps"],
+                                    dropped=s.meta["dropped_frames"]))
+    tracker = MultiDroneTracker(s.rig, config or TrackerConfig(pixel_sigma_px=params["pixel_sigma_px"]))
+    t0 = time.perf_counter()
+    results = [tracker.step(f) for f in frames]
+    secs = time.perf_counter() - t0
+    centre = np.mean([c.center_world for c in s.rig.cameras], axis=0)
+    ev = evaluate(s.truth, collect_tracks(results), origin_world=centre)
+    return s, results, ev, secs
+
+
+def raw_triangulation_errors(s) -> tuple[np.ndarray, np.ndarray]:
+    """Relative range error (%) of triangulating each drone's own detections frame by frame
+    (true pairs, from the simulator's truth_id): the triangulation-only baseline."""
+    d = s.detections
+    t = s.truth
+    proj = np.stack([c.projection for c in s.rig.cameras])
+    names = list(s.rig.names)
+    centre = np.mean([c.center_world for c in s.rig.cameras], axis=0)
+    keyed = {}
+    for k in np.flatnonzero(d.truth_id >= 0):
+        keyed.setdefault((int(d.frame[k]), int(d.truth_id[k])), {})[names.index(str(d.camera[k]))] = k
+    pix, true_r = [], []
+    truth_index = {(int(f), int(i)): j for j, (f, i) in enumerate(zip(t.frame, t.drone_id))}
+    for key, views in keyed.items():
+        if len(views) < 2:
+            continue
+        row = np.full((len(names), 2), np.nan)
+        for v, k in views.items():
+            row[v] = s.rig.cameras[v].undistort(d.centers_px[k][None])[0]
+        pix.append(row)
+        true_r.append(np.linalg.norm(t.position[truth_index[key]] - centre))
+    X = triangulate(proj, np.asarray(pix), refine_iters=5)
+    r = np.linalg.norm(X - centre, axis=1)
+    true_r = np.asarray(true_r)
+    return true_r, 100.0 * np.abs(r - true_r) / true_r
+
+
+def crb_mean_abs_pct(range_m: np.ndarray, focal_px: float, baseline_m: float, sigma_px: float) -> np.ndarray:
+    """Cramér–Rao bound on the mean |relative range error| of one stereo frame (%):
+    σ_Z ≈ Z² σ_d / (f B), σ_d = √2 σ, and E|e| = σ √(2/π) for a Gaussian error."""
+    sigma_z = range_m**2 * np.sqrt(2.0) * sigma_px / (focal_px * baseline_m)
+    return 100.0 * sigma_z * np.sqrt(2.0 / np.pi) / range_m
+
+
+def row(label: str, value: str, target: str, ok: bool | None) -> None:
+    mark = "" if ok is None else ("PASS" if ok else "MISS")
+    print(f"  {label:58s} {value:>22s}   target {target:<18s} {mark}")
+
+
+def bench_range(seeds: list[int]) -> None:
+    print("\n== seed-airsim: mean range error (the paper: 23 % at 5.7-7.7 m)")
+    cases = [((5.7, 7.7), 0.5, 1.0), ((5.7, 7.7), 2.0, 4.0), ((3.0, 12.0), 1.0, 3.0)]
+    for band, sigma, target in cases:
+        errs, raws, evs = [], [], []
+        for seed in seeds:
+            s, _, ev, _ = run("seed-airsim", seed, range_m=band, pixel_sigma_px=sigma)
+            errs.append(range_error_in_band(ev, *band))
+            tr, raw = raw_triangulation_errors(s)
+            raws.append(np.mean(raw[(tr >= band[0]) & (tr <= band[1])]))
+            evs.append(ev)
+        row(f"drones {band[0]:g}-{band[1]:g} m, sigma {sigma:g} px (raw triangulation {np.mean(raws):.2f} %)",
+            f"{np.mean(errs):.2f} %", f"<= {target:g} %", np.mean(errs) <= target)
+        if band == (3.0, 12.0):
+            _range_table(s, evs[-1], sigma)
+
+
+def _range_table(s, ev, sigma: float) -> None:
+    cams = s.rig.cameras
+    f = cams[0].focal_px
+    B = float(np.linalg.norm(cams[1].center_world - cams[0].center_world))
+    tr, raw = raw_triangulation_errors(s)
+    print(f"    per 1 m range bin, sigma {sigma:g} px: tracker vs triangulation only vs Cramér–Rao (one frame)")
+    print(f"    {'range m':>10} {'n':>6} {'tracker %':>10} {'triang. %':>10} {'CRB %':>8}")
+    for b in ev.range_bins:
+        sel = (tr >= b.lo_m) & (tr < b.hi_m)
+        crb = crb_mean_abs_pct(np.array([(b.lo_m + b.hi_m) / 2]), f, B, sigma)[0]
+        tri = f"{np.mean(raw[sel]):.2f}" if sel.any() else "-"
+        print(f"    {f'[{b.lo_m:g},{b.hi_m:g})':>10} {b.count:>6d} {b.mean_error_pct:>10.2f} {tri:>10} {crb:>8.2f}")
+
+
+def bench_identity(seeds: list[int]) -> None:
+    print("\n== identity and accuracy")
+    for name, kw, checks in [
+        ("crossing", {}, lambda e: [("ID switches", e.num_switches, "0", e.num_switches == 0),
+                                    ("MOTA", e.mota, ">= 0.97", e.mota >= 0.97)]),
+        ("swarm-50", {"pixel_sigma_px": 0.5}, lambda e: [
+            ("MOTA", e.mota, ">= 0.99", e.mota >= 0.99), ("IDF1", e.idf1, ">= 0.98", e.idf1 >= 0.98),
+            ("ID switches", e.num_switches, "<= 2", e.num_switches <= 2),
+            ("position RMSE m", e.position_rmse_m, "<= 0.04", e.position_rmse_m <= 0.04)]),
+        ("swarm-50", {}, lambda e: [("mean NEES, confirmed (sigma 1 px)", e.mean_nees_confirmed, "2 .. 4.5",
+                                     2 <= e.mean_nees_confirmed <= 4.5)]),
+        ("lightshow-1000", {}, lambda e: [("MOTA", e.mota, ">= 0.90", e.mota >= 0.90),
+                                          ("IDF1", e.idf1, "", None)]),
+    ]:
+        for seed in seeds:
+            _, _, ev, _ = run(name, seed, **kw)
+            for label, value, target, ok in checks(ev):
+                shown = f"{value:.4f}" if isinstance(value, float) else str(value)
+                row(f"{name} seed {seed} {kw or ''} {label}", shown, target, ok)
+    bench_occlusion(seeds)
+
+
+def bench_occlusion(seeds: list[int]) -> None:
+    for seed in seeds:
+        s, results, ev, _ = run("occlusion", seed)
+        occ = s.meta["occlusions"][0]
+        drone, t0, t1 = occ["drone_id"], occ["t0_s"], occ["t1_s"]
+        p = ev.pairs
+        gap = (p.truth_id == drone) & np.isin(p.frame, s.truth.frame[(s.truth.time_s >= t0) & (s.truth.time_s < t1)])
+        ids = np.unique(p.track_id[p.truth_id == drone])
+        gap_frames = np.unique(s.truth.frame[(s.truth.time_s >= t0) & (s.truth.time_s < t1)])
+        covered = np.unique(p.frame[gap]).size / max(gap_frames.size, 1)
+        err = p.distance_m[gap].max() if gap.any() else float("nan")
+        row(f"occlusion seed {seed}: occluded drone's track ids (gap covered {covered:.0%})", str(ids.tolist()),
+            "one id", ids.size == 1 and covered > 0.99)
+        row(f"occlusion seed {seed}: max position error in the gap, m", f"{err:.3f}", "<= 1", err <= 1.0)
+
+
+def bench_speed() -> None:
+    print("\n== speed, tracker core alone (MultiDroneTracker.step on frames in memory, one core)")
+    for n, name, target in [(10, "swarm-50", 2000), (100, "swarm-50", 1000), (1000, "lightshow-1000", 60)]:
+        kw = {"n_drones": n} if name == "swarm-50" else {}
+        s, results, _, secs = run(name, 1, duration_s=10.0, **kw)
+        fps = len(results) / secs
+        row(f"{n} drones ({name}, 10 s at 30 fps)", f"{fps:.0f} frames/s", f">= {target}", fps >= target)
+
+
+def bench_cli() -> None:
+    print("\n== whole `swarmtrack track` run, 1000 drones x 300 frames (reading and writing included)")
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([sys.executable, "-m", "swarmtrack.cli", "simulate", "lightshow-1000", "--seed", "1",
+                        "--out", tmp], check=True, capture_output=True, cwd=ROOT)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "swarmtrack.cli", "track", "--rig", f"{tmp}/rig.json",
+                        "--detections", f"{tmp}/detections.csv", "--out", f"{tmp}/tracks.csv"],
+                       check=True, capture_output=True, cwd=ROOT)
+        wall = time.perf_counter() - t0
+    row("wall time", f"{wall:.2f} s", "<= 10 s", wall <= 10.0)
+
+
+def bench_memory(minutes: float) -> None:
+    print(f"\n== memory over a {minutes:g}-minute, 30 fps recording of 10 drones (streamed, not stored)")
+    from geometry.builders import parallel_stereo_rig
+
+    rig = parallel_stereo_rig(baseline_m=1.0, focal_px=960.0, width=1920, height=1080)
+    rng = np.random.default_rng(0)
+    tracker = MultiDroneTracker(rig, TrackerConfig())
+    n, fps = 10, 30.0
+    phase = rng.uniform(0, 2 * np.pi, n)
+    centre = np.column_stack([np.linspace(-4, 4, n), np.full(n, 15.0), np.linspace(-2, 2, n)])
+    samples = []
+    total = int(minutes * 60 * fps)
+    for k in range(total):
+        t = k / fps
+        pos = centre + np.column_stack([np.cos(0.2 * t + phase), np.sin(0.3 * t + phase), 0.3 * np.sin(t + phase)])
+        views = {}
+        for cam in rig.cameras:
+            px = cam.project(pos) + rng.normal(0, 1.0, (n, 2))
+            keep = rng.random(n) < 0.95
+            views[cam.name] = CameraDetections(px[keep], np.full((keep.sum(), 2), 8.0), np.ones(keep.sum()))
+        tracker.step(FrameDetections(k, t, views))
+        if k % int(60 * fps) == 0:
+            samples.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    growth = samples[-1] - samples[1] if len(samples) > 2 else 0.0
+    row(f"peak RSS after minute 1 -> minute {minutes:g}", f"{samples[1]:.1f} -> {samples[-1]:.1f} MB",
+        "flat (< 5 MB growth)", growth < 5.0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="accuracy cases, one seed")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--memory-minutes", type=float, default=60.0, help="length of the memory run (default 60)")
+    args = ap.parse_args()
+    try:
+        os.sched_setaffinity(0, {0})
+    except (AttributeError, OSError):
+        pass
+    seeds = args.seeds[:1] if args.quick else args.seeds
+    bench_range(seeds)
+    bench_identity(seeds)
+    if not args.quick:
+        bench_speed()
+        bench_cli()
+        bench_memory(args.memory_minutes)
+
+
+if __name__ == "__main__":
+    main()
