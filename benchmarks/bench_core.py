@@ -35,6 +35,13 @@ from tracker.multi_tracker import MultiDroneTracker  # noqa: E402
 from tracker.types import CameraDetections, FrameDetections  # noqa: E402
 
 
+# The light show is tracked as an operator would set it up: the show's range band is known
+# (new tracks outside 70-170 m are rejected; it kills far/near ghost pairings) and the
+# process noise matches formation moves (minimum-jerk transitions reach ~10 m/s^2).
+LIGHTSHOW_CONFIG = TrackerConfig(accel_std_mps2=10.0, min_range_m=70.0, max_range_m=170.0)
+LIGHTSHOW_FLAGS = ["--accel-std", "10", "--min-range", "70", "--max-range", "170"]
+
+
 def run(name: str, seed: int, *, config: TrackerConfig | None = None, **overrides):
     """Simulate, track in memory, evaluate. Returns (scenario, results, evaluation, tracker_secs)."""
     s = build_scenario(name, seed=seed, **overrides)
@@ -135,7 +142,8 @@ def bench_identity(seeds: list[int]) -> None:
                                           ("IDF1", e.idf1, "", None)]),
     ]:
         for seed in seeds:
-            _, _, ev, _ = run(name, seed, **kw)
+            config = LIGHTSHOW_CONFIG if name == "lightshow-1000" else None
+            _, _, ev, _ = run(name, seed, config=config, **kw)
             for label, value, target, ok in checks(ev):
                 shown = f"{value:.4f}" if isinstance(value, float) else str(value)
                 row(f"{name} seed {seed} {kw or ''} {label}", shown, target, ok)
@@ -162,7 +170,8 @@ def bench_speed() -> None:
     print("\n== speed, tracker core alone (MultiDroneTracker.step on frames in memory, one core)")
     for n, name, target in [(10, "swarm-50", 2000), (100, "swarm-50", 1000), (1000, "lightshow-1000", 60)]:
         kw = {"n_drones": n} if name == "swarm-50" else {}
-        s, results, _, secs = run(name, 1, duration_s=10.0, **kw)
+        config = LIGHTSHOW_CONFIG if name == "lightshow-1000" else None
+        s, results, _, secs = run(name, 1, config=config, duration_s=10.0, **kw)
         fps = len(results) / secs
         row(f"{n} drones ({name}, 10 s at 30 fps)", f"{fps:.0f} frames/s", f">= {target}", fps >= target)
 
@@ -174,7 +183,7 @@ def bench_cli() -> None:
                         "--out", tmp], check=True, capture_output=True, cwd=ROOT)
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "swarmtrack.cli", "track", "--rig", f"{tmp}/rig.json",
-                        "--detections", f"{tmp}/detections.csv", "--out", f"{tmp}/tracks.csv"],
+                        "--detections", f"{tmp}/detections.csv", "--out", f"{tmp}/tracks.csv", *LIGHTSHOW_FLAGS],
                        check=True, capture_output=True, cwd=ROOT)
         wall = time.perf_counter() - t0
     row("wall time", f"{wall:.2f} s", "<= 10 s", wall <= 10.0)

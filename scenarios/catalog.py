@@ -432,6 +432,11 @@ def _fly_lightshow(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Genera
 _SHOW_TILT_DEG = 17.0
 _SHOW_BASELINE_M = 20.0
 _SHOW_TOP_RISE_M = 12.0
+# Off the pair's midpoint on purpose: with the third camera exactly above the midpoint, its
+# baselines line up with the rows and columns of a grid formation and whole lattices of
+# three-view-consistent ghosts appear (seen at half the show's range); a generic position
+# breaks those coincidences.
+_SHOW_TOP_POSITION_M = (3.7, -2.9, _SHOW_TOP_RISE_M)
 
 
 def _show_axis(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
@@ -443,7 +448,7 @@ def _show_axis(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
 
 def _lightshow_rig(p: Params) -> Rig:
     """left / right: 20 m apart at height 0, parallel, tilted up 17 deg. With
-    ``n_cameras=3`` (default) also ``top``, 12 m above their midpoint, aimed at the
+    ``n_cameras=3`` (default) also ``top``, 12 m up and off their midpoint, aimed at the
     nominal show centre (the middle of ``range_m`` along the pair's axis). All
     f = 1400 px, 1920 x 1080."""
     tilt = math.radians(_SHOW_TILT_DEG)
@@ -456,7 +461,7 @@ def _lightshow_rig(p: Params) -> Rig:
     ]
     if p.extra.get("n_cameras", 3) == 3:
         target = 0.5 * (p.range_m[0] + p.range_m[1]) * fwd
-        cams.append(look_at_camera("top", (0.0, 0.0, _SHOW_TOP_RISE_M), target, focal_px=1400.0, width=1920,
+        cams.append(look_at_camera("top", _SHOW_TOP_POSITION_M, target, focal_px=1400.0, width=1920,
                                    height=1080, fps=p.fps))
     return Rig(tuple(cams))
 

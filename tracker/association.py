@@ -82,7 +82,12 @@ def assign(
 
 
 def _solve_components(rows: np.ndarray, cols: np.ndarray, gains: np.ndarray):
-    """Yield matched (rows, cols) per connected component of the candidate graph."""
+    """Yield matched (rows, cols) per connected component of the candidate graph.
+
+    Components with a single row (or a single column) — most of them in a swarm — are
+    solved together without a Hungarian call: the row takes its best column (the column
+    its best row). Only components with several rows and columns go to the solver.
+    """
     row_ids, r_local = np.unique(rows, return_inverse=True)
     col_ids, c_local = np.unique(cols, return_inverse=True)
     n_r, n_c = row_ids.size, col_ids.size
@@ -90,15 +95,40 @@ def _solve_components(rows: np.ndarray, cols: np.ndarray, gains: np.ndarray):
         yield _solve_dense(r_local, c_local, gains, n_r, n_c, row_ids, col_ids)
         return
     graph = coo_matrix((np.ones(rows.size), (r_local, n_r + c_local)), shape=(n_r + n_c, n_r + n_c))
-    _, labels = connected_components(graph, directed=False)
+    n_comp, labels = connected_components(graph, directed=False)
     pair_label = labels[r_local]
-    order = np.argsort(pair_label, kind="stable")
-    bounds = np.flatnonzero(np.diff(pair_label[order])) + 1
-    for idx in np.split(order, bounds):
-        rr, cc, gg = r_local[idx], c_local[idx], gains[idx]
-        ur, lr = np.unique(rr, return_inverse=True)
-        uc, lc = np.unique(cc, return_inverse=True)
-        yield _solve_dense(lr, lc, gg, ur.size, uc.size, row_ids[ur], col_ids[uc])
+    rows_per = np.bincount(labels[:n_r], minlength=n_comp)
+    cols_per = np.bincount(labels[n_r:], minlength=n_comp)
+    star = (rows_per[pair_label] == 1) | (cols_per[pair_label] == 1)
+    if star.any():
+        # the best pair of each star component (single row: its best column; single column: its best row)
+        idx = np.flatnonzero(star)
+        order = idx[np.lexsort((gains[idx], pair_label[idx]))]
+        first = np.r_[True, pair_label[order][1:] != pair_label[order][:-1]]
+        best = order[first]
+        yield row_ids[r_local[best]], col_ids[c_local[best]]
+    rest = np.flatnonzero(~star)
+    if rest.size == 0:
+        return
+    order = rest[np.argsort(pair_label[rest], kind="stable")]
+    lab = pair_label[order]
+    # local row/column numbers inside each component, from one global renumbering
+    _, r_comp = np.unique(lab * n_r + r_local[order], return_inverse=True)
+    _, c_comp = np.unique(lab * n_c + c_local[order], return_inverse=True)
+    bounds = np.flatnonzero(np.diff(lab)) + 1
+    starts = np.r_[0, bounds]
+    stops = np.r_[bounds, order.size]
+    r_first, r_last = np.minimum.reduceat(r_comp, starts), np.maximum.reduceat(r_comp, starts)
+    c_first, c_last = np.minimum.reduceat(c_comp, starts), np.maximum.reduceat(c_comp, starts)
+    row_of = np.empty(int(r_comp.max()) + 1, dtype=row_ids.dtype)
+    row_of[r_comp] = row_ids[r_local[order]]
+    col_of = np.empty(int(c_comp.max()) + 1, dtype=col_ids.dtype)
+    col_of[c_comp] = col_ids[c_local[order]]
+    g_sorted = gains[order]
+    for k, (lo, hi) in enumerate(zip(starts.tolist(), stops.tolist())):
+        r0, r1, c0, c1 = int(r_first[k]), int(r_last[k]) + 1, int(c_first[k]), int(c_last[k]) + 1
+        yield _solve_dense(r_comp[lo:hi] - r0, c_comp[lo:hi] - c0, g_sorted[lo:hi], r1 - r0, c1 - c0,
+                           row_of[r0:r1], col_of[c0:c1])
 
 
 def _solve_dense(r_local, c_local, gains, n_r, n_c, row_ids, col_ids):
@@ -153,19 +183,32 @@ def gate_pairs_mahalanobis(
     return ti[ok], di[ok], d2[ok]
 
 
-def _tree_candidates(predicted_px, radius, detections_px, row_group, col_group):
-    """Pairs within each row's radius, from one k-d tree per group of detections."""
+def _tree_candidates(predicted_px, radius, detections_px, row_group, col_group, k_max: int = 6):
+    """Pairs within each row's radius, from one k-d tree per group of detections.
+
+    Uses the ``k_max`` nearest detections of each row (one vectorised query); rows whose
+    ``k_max``-th neighbour is still inside the gate are queried again for all of them.
+    """
     out_t, out_d = [], []
     for g in np.unique(col_group):
         cols = np.flatnonzero(col_group == g)
         rows = np.flatnonzero((row_group == g) & np.isfinite(radius))
         if rows.size == 0:
             continue
-        tree = cKDTree(detections_px[cols])
-        hits = tree.query_ball_point(predicted_px[rows], radius[rows])
-        counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
-        out_t.append(np.repeat(rows, counts))
-        out_d.append(cols[np.fromiter((j for h in hits for j in h), dtype=np.int64, count=int(counts.sum()))])
+        k = min(k_max, cols.size)
+        dist, nn = cKDTree(detections_px[cols]).query(predicted_px[rows], k=k, distance_upper_bound=float(radius[rows].max()))
+        dist, nn = dist.reshape(rows.size, k), nn.reshape(rows.size, k)
+        hit = dist <= radius[rows][:, None]
+        crowded = hit[:, -1] if k == k_max else np.zeros(rows.size, bool)
+        ri, ki = np.nonzero(hit & ~crowded[:, None])
+        out_t.append(rows[ri])
+        out_d.append(cols[nn[ri, ki]])
+        if crowded.any():  # more than k_max in the gate: take them all, exactly
+            crowd_rows = rows[crowded]
+            hits = cKDTree(detections_px[cols]).query_ball_point(predicted_px[crowd_rows], radius[crowd_rows])
+            counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
+            out_t.append(np.repeat(crowd_rows, counts))
+            out_d.append(cols[np.fromiter((j for h in hits for j in h), dtype=np.int64, count=int(counts.sum()))])
     if not out_t:
         e = np.zeros(0, dtype=np.int64)
         return e, e.copy()

@@ -36,6 +36,7 @@ from tracker.views import LeftoverMatcher
 
 _VISIBLE_MARGIN_PX = 20.0  # predictions this far outside the image may still match a detection
 _MIN_DEPTH_M = 0.05
+_GHOST_STREAK_FRAMES = 3  # frames short of a view before a two-view track's detections are pooled
 
 
 class MultiDroneTracker:
@@ -85,6 +86,7 @@ class MultiDroneTracker:
         nis, nis_dof, masks = self._update(merge.update_dets, views, projections)
         masks = self._apply_merge(merge, masks, frame.frame, t, events)
         ids_assigned = self._tracks.ids.copy()
+        self._pre_streak, self._pre_status = self._tracks.short_streak, self._tracks.status
         events += self._lifecycle(frame.frame, t, masks, merge.delete)
         alive = self._alive_rows
         assigned = (merge.assigned_dets if merge.assigned_dets is not None else track_dets).copy()
@@ -92,11 +94,24 @@ class MultiDroneTracker:
         dead[alive] = False
         assigned[dead] = -1  # detections of tracks deleted this frame are free again
         assignments = self._assignment_map(views, assigned, ids_assigned, alive)
-        leftovers = self._leftovers(views, assigned)
-        candidates, n_new = self._spawn(frame.frame, t, leftovers, views, events, assignments)
-        nis = np.concatenate([nis[alive], np.full(n_new, np.nan)])
-        nis_dof = np.concatenate([nis_dof[alive], np.zeros(n_new, np.int64)])
-        masks = np.concatenate([masks[alive], np.zeros(n_new, np.int64)])
+        holders = self._two_view_holders(assigned, projections, views, alive)
+        owner = np.full(assigned.shape, -1, dtype=np.int64)  # post-lifecycle row holding a contested detection
+        if holders.any():
+            post_row = np.full(assigned.shape[0], -1, dtype=np.int64)
+            post_row[alive] = np.arange(alive.size)
+            owner[holders] = post_row[holders][:, None]
+            free = assigned.copy()
+            free[holders] = -1  # their detections go back into the pool
+        else:
+            free = assigned
+        leftovers = self._leftovers(views, free)
+        contested = [None if idx is None else self._owner_of(idx, owner[:, v], assigned[:, v])
+                     for v, idx in enumerate(leftovers)]
+        candidates, n_new, removed = self._spawn(frame.frame, t, leftovers, contested, views, events, assignments)
+        keep_rows = ~removed
+        nis = np.concatenate([nis[alive][keep_rows], np.full(n_new, np.nan)])
+        nis_dof = np.concatenate([nis_dof[alive][keep_rows], np.zeros(n_new, np.int64)])
+        masks = np.concatenate([masks[alive][keep_rows], np.zeros(n_new, np.int64)])
         measurements = self._measurements(views, assigned, candidates) if self._report_measurements else np.zeros((0, 3))
         tr = self._tracks
         return FrameResult(
@@ -423,7 +438,43 @@ class MultiDroneTracker:
             out[v] = np.flatnonzero(~taken)
         return out
 
-    def _spawn(self, frame: int, t: float, leftovers, views, events, assignments) -> tuple[object, int]:
+    def _two_view_holders(self, assigned: np.ndarray, projections, views, alive: np.ndarray) -> np.ndarray:
+        """(N,) rows (pre-lifecycle) of live confirmed tracks that got exactly two views for a few
+        frames while a third camera delivered — with three or more cameras, the signature of a
+        ghost (a wrong pairing of two drones on one epipolar line). Their detections are offered
+        to the new-track matcher: if they fit a three-view drone elsewhere, that drone wins."""
+        N = assigned.shape[0]
+        out = np.zeros(N, bool)
+        delivered = [v for v, _, _ in views]
+        if len(delivered) < 3 or N == 0:
+            return out
+        got = assigned >= 0
+        n_got = got.sum(axis=1)
+        # Short of a view: two views while a third camera delivered this frame. A ghost may
+        # even sit where the third camera cannot see it (its depth is wrong), so the test is on
+        # the delivered cameras, not on where the track predicts itself.
+        short = (n_got == 2) & (len(delivered) > n_got)
+        streak = np.where(short, self._pre_streak + 1, 0)
+        is_alive = np.zeros(N, bool)
+        is_alive[alive] = True
+        self._tracks = self._tracks.with_(short_streak=streak[alive])
+        # A real drone misses one camera now and then; a ghost lacks its third view for good.
+        return is_alive & short & (streak >= _GHOST_STREAK_FRAMES) & (self._pre_status == TrackStatus.CONFIRMED)
+
+    @staticmethod
+    def _owner_of(idx: np.ndarray, owner_col: np.ndarray, assigned_col: np.ndarray) -> np.ndarray:
+        """Post-lifecycle row holding each pooled detection ``idx`` of one view (-1: free)."""
+        out = np.full(idx.size, -1, dtype=np.int64)
+        held = np.flatnonzero((assigned_col >= 0) & (owner_col >= 0))
+        if held.size:
+            lookup = dict(zip(assigned_col[held].tolist(), owner_col[held].tolist()))
+            out = np.fromiter((lookup.get(int(i), -1) for i in idx), dtype=np.int64, count=idx.size)
+        return out
+
+    def _spawn(self, frame: int, t: float, leftovers, contested, views, events, assignments):
+        """Start tentative tracks from the pooled detections; returns (candidates, n_born, removed)
+        where ``removed`` (post-lifecycle rows) are two-view tracks a three-view drone replaced."""
+        removed = np.zeros(len(self._tracks), bool)
         ideal_by_view = {v: ideal for v, _, ideal in views}
         left_px = [None if idx is None else ideal_by_view[v][idx] for v, idx in enumerate(leftovers)]
         sizes = {v: np.sqrt(np.prod(dets.sizes_px, axis=1)) for v, dets, _ in views}
@@ -431,11 +482,33 @@ class MultiDroneTracker:
         cand = self._matcher.match(left_px, left_sizes)
         K = cand.positions_world.shape[0]
         if K == 0:
-            return cand, 0
-        keep = ~self._explained(cand.positions_world, cand.covariances, t)
+            return cand, 0, removed
+        det = cand.det_index
+        owners = np.full(det.shape, -1, dtype=np.int64)
+        for v in range(det.shape[1]):
+            hit = det[:, v] >= 0
+            if contested[v] is not None and hit.any():
+                owners[hit, v] = contested[v][det[hit, v]]
+        n_views = (det >= 0).sum(axis=1)
+        for k in np.flatnonzero((owners >= 0).any(axis=1)):
+            for r in np.unique(owners[k][owners[k] >= 0]):
+                if self._point_fits(int(r), cand.positions_world[k], cand.covariances[k]):
+                    owners[k][owners[k] == r] = -2  # the holder's own drone: not a replacement
+        steals = (owners != -1).any(axis=1) & ~(owners == -2).any(axis=1)
+        owners[owners == -2] = -1
+        uses_held = (owners >= 0).any(axis=1)
+        keep = ~self._explained(cand.positions_world, cand.covariances, t) & (~uses_held | (steals & (n_views >= 3)))
         if not np.any(keep):
-            return cand, 0
-        pos, cov, det = cand.positions_world[keep], cand.covariances[keep], cand.det_index[keep]
+            return cand, 0, removed
+        removed[np.unique(owners[keep][owners[keep] >= 0])] = True
+        for r in np.flatnonzero(removed):
+            events.append(TrackEvent(t, frame, int(self._tracks.ids[r]), "deleted",
+                                     "ghost: two of its views belong to a drone seen by three cameras"))
+            for a in assignments.values():
+                a[a == self._tracks.ids[r]] = -1
+        if removed.any():
+            self._tracks = self._tracks.select(~removed)
+        pos, cov, det = cand.positions_world[keep], cand.covariances[keep], det[keep]
         n = pos.shape[0]
         ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
         self._next_id += n
@@ -446,14 +519,14 @@ class MultiDroneTracker:
         P[:, 3:, 3:] = np.eye(3) * self.config.init_speed_std_mps**2
         born = TrackTable(ids=ids, x=x, P=P, status=np.full(n, TrackStatus.TENTATIVE, np.int8),
                           born_s=np.full(n, t), last_update_s=np.full(n, t), hits=np.ones(n, np.int64),
-                          n_frames=np.ones(n, np.int64))
+                          n_frames=np.ones(n, np.int64), short_streak=np.zeros(n, np.int64))
         self._tracks = self._tracks.concat(born)
         for k in range(n):
             events.append(TrackEvent(t, frame, int(ids[k]), "born", f"{int((det[k] >= 0).sum())}-view stereo match"))
             for v in np.flatnonzero(det[k] >= 0):
                 name = self._names[v]
                 assignments[name][leftovers[v][det[k, v]]] = ids[k]
-        return cand, n
+        return cand, n, removed
 
     def _explained(self, positions: np.ndarray, covariances: np.ndarray, t: float) -> np.ndarray:
         """(K,) True where a candidate lies inside the 3D gate of a track observed this frame.

@@ -13,7 +13,9 @@ class TrackTable:
     """Rows are tracks. States ``x (N, 6)`` / ``P (N, 6, 6)`` in the world frame.
 
     ``hits`` is a bit history of stereo hits (bit 0 = the latest frame); ``n_frames`` counts
-    frames since birth; times are seconds on the frames' clock.
+    frames since birth; ``short_streak`` counts consecutive frames in which the track got
+    fewer views than it was predicted to be in (while still getting two); times are
+    seconds on the frames' clock.
     """
 
     ids: np.ndarray
@@ -24,12 +26,14 @@ class TrackTable:
     last_update_s: np.ndarray
     hits: np.ndarray
     n_frames: np.ndarray
+    short_streak: np.ndarray
 
     @staticmethod
     def empty() -> "TrackTable":
         return TrackTable(
             ids=np.zeros(0, np.int64), x=np.zeros((0, 6)), P=np.zeros((0, 6, 6)), status=np.zeros(0, np.int8),
             born_s=np.zeros(0), last_update_s=np.zeros(0), hits=np.zeros(0, np.int64), n_frames=np.zeros(0, np.int64),
+            short_streak=np.zeros(0, np.int64),
         )
 
     def __len__(self) -> int:

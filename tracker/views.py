@@ -71,9 +71,7 @@ class LeftoverMatcher:
         V = len(self._cameras)
         used = [np.zeros(0 if p is None else len(p), dtype=bool) for p in ideal_px]
         rows: list[np.ndarray] = []
-        for a, b, F in self.pairs:
-            if ideal_px[a] is None or ideal_px[b] is None:
-                continue
+        for a, b, F in self._pairs_by_ambiguity(ideal_px):
             ia, ib = np.flatnonzero(~used[a]), np.flatnonzero(~used[b])
             if ia.size == 0 or ib.size == 0:
                 continue
@@ -100,6 +98,24 @@ class LeftoverMatcher:
         ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(cov), axis=(1, 2))
         return StereoCandidates(X[ok], cov[ok], det[ok])
 
+    def _pairs_by_ambiguity(self, ideal_px) -> list:
+        """Camera pairs with detections on both sides, least ambiguous first.
+
+        Ambiguity is the mean number of epipolar-gated partners per detection: a pair whose
+        baseline lines up with a formation's rows sees whole rows on one epipolar line, while
+        a pair with a skew baseline sees one or two candidates; matching the clear pair first
+        leaves the ambiguous one only what is left.
+        """
+        pairs = [(a, b, F) for a, b, F in self.pairs if ideal_px[a] is not None and ideal_px[b] is not None
+                 and len(ideal_px[a]) and len(ideal_px[b])]
+        if len(pairs) < 2:
+            return pairs
+        ambiguity = []
+        for a, b, F in pairs:
+            n_gated = np.count_nonzero(epipolar_distances(F, ideal_px[a], ideal_px[b]) < self._epi_gate_px)
+            ambiguity.append(n_gated / max(1, min(len(ideal_px[a]), len(ideal_px[b]))))
+        return [pairs[i] for i in np.argsort(ambiguity, kind="stable")]
+
     def _match_pair(self, a: int, b: int, F: np.ndarray, pa: np.ndarray, pb: np.ndarray, sa=None, sb=None,
                     others=None) -> np.ndarray:
         """(K, 2) local indices of matched (a, b) leftovers."""
@@ -112,6 +128,8 @@ class LeftoverMatcher:
         Returns (ia, ib, positions (K, 3), covariances (K, 3, 3)) of the admissible matches.
         """
         ma, mb, X = self._pair_candidates(a, b, F, pa, pb)
+        if ma.size:
+            X = triangulate(self._projections[[a, b]], np.stack([pa[ma], pb[mb]], axis=1), refine_iters=3)
         cov = triangulation_covariance(self._projections[[a, b]], X, pixel_sigma_px=self._sigma)
         ok = np.all(np.isfinite(cov), axis=(1, 2))
         return ma[ok], mb[ok], X[ok], cov[ok]
@@ -123,7 +141,7 @@ class LeftoverMatcher:
         if ra.size == 0:
             return e, e.copy(), np.zeros((0, 3))
         pixels = np.stack([pa[ra], pb[rb]], axis=1)
-        X = triangulate(self._projections[[a, b]], pixels, refine_iters=2)
+        X = triangulate(self._projections[[a, b]], pixels, refine_iters=0)  # DLT: enough to gate
         ok = self._admissible(X, (a, b))
         ra, rb, X = ra[ok], rb[ok], X[ok]
         cost = (dist[ra, rb] / self._sigma) ** 2
@@ -171,7 +189,9 @@ class LeftoverMatcher:
                     nu = free_px[j] - uv[rows[k]]
                     d2 = np.einsum("ki,kij,kj->k", nu, np.linalg.inv(S[rows[k]]), nu)
                     np.minimum.at(best, rows[k], np.minimum(d2, self._reproj_gate2))
-            out += np.where(inside, best, 0.0)
+            # Outside the view: maybe a drone at its edge, maybe a ghost at a wrong depth; a
+            # mild penalty lets pairs that the view confirms win the tie.
+            out += np.where(inside, best, 0.5 * self._reproj_gate2)
         return out
 
     def _seen_where_expected(self, det: np.ndarray, ideal_px) -> np.ndarray:
@@ -184,7 +204,7 @@ class LeftoverMatcher:
         if len(delivered) < 3 or det.shape[0] == 0:
             return np.ones(det.shape[0], bool)
         pixels, valid = self._gather(det, ideal_px)
-        X = triangulate(self._projections, pixels, valid=valid, refine_iters=1)
+        X = triangulate(self._projections, pixels, valid=valid, refine_iters=0)
         keep = np.ones(det.shape[0], bool)
         for v in delivered:
             missing = det[:, v] < 0
@@ -234,7 +254,7 @@ class LeftoverMatcher:
         if not others:
             return
         pixels, valid = self._gather(det, ideal_px)
-        X = triangulate(self._projections, pixels, valid=valid, refine_iters=2)
+        X = triangulate(self._projections, pixels, valid=valid, refine_iters=1)
         cov = triangulation_covariance(self._projections, X, pixel_sigma_px=self._sigma, valid=valid)
         for v in others:
             free = np.flatnonzero(~used[v])

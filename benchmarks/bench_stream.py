@@ -1,0 +1,134 @@
+"""Latency of the live stream (issue 6): a frame's detections entering the tracker -> its message leaving.
+
+For every frame the clock starts before ``MultiDroneTracker.step`` and stops when a sink's
+write/send returns (JSON line to /dev/null, UDP datagrams to a local reader, SAPIENT reports
+to /dev/null). The message is built once per frame and shared by the sinks, as in a run, so
+each sink's latency is step + build + its own encoding and write. Figures are printed, with
+the targets (median and 99th percentile ≤ 5 ms at 50 drones, ≤ 40 ms at 1000). Run:
+
+    python benchmarks/bench_stream.py            # swarm-50 (30 s) and lightshow-1000 (10 s)
+    python benchmarks/bench_stream.py --quick    # shorter flights
+
+"warm" excludes the first second of a run, while the tracker is still initiating tracks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from scenarios.catalog import build_scenario  # noqa: E402
+from swarmtrack import threat  # noqa: E402
+from swarmtrack.pipeline import frames_from_table  # noqa: E402
+from swarmtrack.sapient import GeodeticOrigin, SapientEncoder  # noqa: E402
+from swarmtrack.stream import JsonlSink, MessageBuilder, SapientSink, UdpSink  # noqa: E402
+from tracker.config import TrackerConfig  # noqa: E402
+from tracker.multi_tracker import MultiDroneTracker  # noqa: E402
+
+TARGET_MS = {"swarm-50": 5.0, "lightshow-1000": 40.0}
+
+
+def _assets(rig) -> threat.Assets:
+    centre = np.mean([c.center_world for c in rig.cameras], axis=0)
+    square = centre[:2] + np.array([[-30.0, 20.0], [30.0, 20.0], [30.0, 80.0], [-30.0, 80.0]])
+    return threat.Assets((threat.SphereZone("rig", centre, 5.0), threat.PolygonZone("apron", square, 0.0, 60.0)), 10.0)
+
+
+class _Drain(threading.Thread):
+    """A UDP reader that keeps the socket empty so sends measure the sender, not a full buffer."""
+
+    def __init__(self) -> None:
+        super().__init__(daemon=True)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.5)
+        self.running = True
+
+    def run(self) -> None:
+        while self.running:
+            try:
+                self.sock.recv(65536)
+            except OSError:
+                pass
+
+
+def run(name: str, duration_s: float | None, *, with_assets: bool) -> dict[str, np.ndarray]:
+    kw = {"duration_s": duration_s} if duration_s else {}
+    s = build_scenario(name, seed=1, **kw)
+    params = s.meta["params"]
+    frames = list(frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=params["fps"],
+                                    dropped=s.meta["dropped_frames"]))
+    config = TrackerConfig(pixel_sigma_px=params["pixel_sigma_px"])
+    builder = MessageBuilder(s.rig, config=config, assets=_assets(s.rig) if with_assets else None)
+    drain = _Drain()
+    drain.start()
+    port = drain.sock.getsockname()[1]
+    encoder = SapientEncoder(origin=GeodeticOrigin(51.5, -1.25, 80.0), accel_std_mps2=config.accel_std_mps2,
+                             rng=np.random.default_rng(1))
+    sinks = {"jsonl": JsonlSink("jsonl:/dev/null", builder, os.devnull),
+             "udp": UdpSink(f"udp:127.0.0.1:{port}", builder, "127.0.0.1", port),
+             "sapient": SapientSink("sapient:/dev/null", builder, os.devnull, encoder)}
+    tracker = MultiDroneTracker(s.rig, config)
+    out: dict[str, list[float]] = {k: [] for k in ("step", "build", *sinks)}
+    for frame in frames:
+        t0 = time.perf_counter()
+        result = tracker.step(frame)
+        t1 = time.perf_counter()
+        builder.build(result)
+        t2 = time.perf_counter()
+        out["step"].append(t1 - t0)
+        out["build"].append(t2 - t1)
+        for key, sink in sinks.items():
+            t3 = time.perf_counter()
+            sink.log_frame(frame, result)
+            out[key].append((t2 - t0) + time.perf_counter() - t3)
+    for sink in sinks.values():
+        sink.close()
+    drain.running = False
+    res = {k: np.array(v) * 1e3 for k, v in out.items()}
+    res["warm"] = np.array([f.time_s >= 1.0 for f in frames])
+    res["tracks"] = np.array([int(result.reported().sum())])
+    if not all(sk.enabled for sk in sinks.values()):
+        print("  (a sink disabled itself during the run: figures incomplete)")
+    return res
+
+
+def report(name: str, res: dict[str, np.ndarray], label: str) -> None:
+    target = TARGET_MS[name]
+    warm = res["warm"]
+    print(f"{name} ({label}; {warm.size} frames, {res['tracks'][0]} tracks at the end), ms; target ≤ {target:g}")
+    print(f"  {'':24s} {'median':>8s} {'p99':>8s} {'warm median':>12s} {'warm p99':>9s}")
+    rows = [("tracker step", "step"), ("message build", "build"), ("-> jsonl line out", "jsonl"),
+            ("-> udp datagrams out", "udp"), ("-> sapient reports out", "sapient")]
+    for title, key in rows:
+        x = res[key]
+        med, p99 = np.median(x), np.percentile(x, 99)
+        wmed, wp99 = np.median(x[warm]), np.percentile(x[warm], 99)
+        flag = "" if key in ("step", "build") else ("  ok" if med <= target and p99 <= target else "  OVER")
+        print(f"  {title:24s} {med:8.2f} {p99:8.2f} {wmed:12.2f} {wp99:9.2f}{flag}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="5 s swarm-50, 3 s lightshow-1000")
+    args = ap.parse_args()
+    for name, quick_s in (("swarm-50", 5.0), ("lightshow-1000", 3.0)):
+        duration = quick_s if args.quick else None
+        for with_assets in (False, True):
+            label = "with assets: 1 sphere + 1 polygon" if with_assets else "no assets"
+            report(name, run(name, duration, with_assets=with_assets), label)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,159 @@
+"""Rauch–Tung–Striebel fixed-interval smoother for the constant-velocity model, batched.
+
+Given the filtered states of a track — what ``MultiDroneTracker`` reports frame by frame,
+coasting frames included (there the filtered state *is* the prediction) — the smoother
+runs backwards once and returns ``x_{k|T}``, ``P_{k|T}``: every estimate conditioned on
+the whole flight (Rauch, Tung & Striebel 1965; Bar-Shalom, Li & Kirubarajan 2001, §8.6).
+
+Between samples ``k`` and ``k+1`` (times may be irregular, ``dt_k = t_{k+1} - t_k >= 0``)
+the model is the tracker's own: ``F_k = cv_transition(dt_k)``,
+``Q_k = cv_process_noise(dt_k, accel_std_mps2)``, so
+
+    P_{k+1|k} = F_k P_k F_k' + Q_k                    (the filter's prediction)
+    C_k       = P_k F_k' P_{k+1|k}⁻¹                  (smoother gain)
+    x_{k|T}   = x_k + C_k (x_{k+1|T} - F_k x_k)
+    P_{k|T}   = P_k + C_k (P_{k+1|T} - P_{k+1|k}) C_k'
+
+exactly filterpy's ``KalmanFilter.rts_smoother`` (a test checks it to 1e-9). A coasting
+sample needs no special case: its ``x_{k+1} = F_k x_k`` and ``P_{k+1} = P_{k+1|k}``, so
+the smoother simply carries the later information back across the gap.
+
+Batching. The gains depend only on filtered values, so they are computed for all rows of
+all tracks at once; only the two recursions are sequential. Tracks are aligned at their
+*last* sample: backward step ``e`` updates the row ``e`` places before each track's end,
+for the tracks longer than ``e`` — one vectorised step per row of the longest track.
+
+``P_{k|T}`` stays symmetric positive semi-definite under the recursion whatever the
+filtered values (``P_k - C_k P_{k+1|k} C_k'`` is a Schur complement of the joint
+covariance of ``x_k`` and ``x_{k+1}``); it is symmetrised after each step against round-off.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from geometry.errors import InputError
+from tracker.kalman import symmetrize
+from tracker.types import STATE_DIM
+
+
+def rts_smooth(
+    x: np.ndarray, P: np.ndarray, times_s: np.ndarray, *, accel_std_mps2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Smooth one track.
+
+    Parameters
+    ----------
+    x : (T, 6) filtered states ``[x, y, z, vx, vy, vz]`` (m, m/s, world), in time order.
+    P : (T, 6, 6) their covariances, symmetric positive definite.
+    times_s : (T,) non-decreasing sample times, s.
+    accel_std_mps2 : the white-noise acceleration std the filter used (m/s², per axis).
+
+    Returns
+    -------
+    (x_smoothed (T, 6), P_smoothed (T, 6, 6)); new arrays, inputs untouched.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    return rts_smooth_segments(x, P, times_s, np.array([x.shape[0] if x.ndim == 2 else 0]),
+                               accel_std_mps2=accel_std_mps2)
+
+
+def rts_smooth_segments(
+    x: np.ndarray, P: np.ndarray, times_s: np.ndarray, lengths: np.ndarray, *, accel_std_mps2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Smooth many tracks at once, stored one after the other.
+
+    Parameters
+    ----------
+    x, P, times_s : (R, 6), (R, 6, 6), (R,): the rows of all segments concatenated; each
+        segment's rows are consecutive and in time order.
+    lengths : (S,) int, rows per segment (sum = R); zero-length segments are allowed.
+    accel_std_mps2 : as in :func:`rts_smooth`.
+
+    Returns
+    -------
+    (x_smoothed (R, 6), P_smoothed (R, 6, 6)) in the input row order.
+
+    Raises
+    ------
+    InputError
+        Wrong shapes, non-finite values, lengths that do not add up, time going backwards
+        within a segment, or a non-positive ``accel_std_mps2``.
+    """
+    x, P, t, lengths = _checked(x, P, times_s, lengths, accel_std_mps2)
+    R = x.shape[0]
+    if R == 0:
+        return x.copy(), P.copy()
+    ends = np.cumsum(lengths)
+    starts = ends - lengths
+    has_next = np.ones(R, bool)
+    has_next[ends[lengths > 0] - 1] = False
+    k = np.flatnonzero(has_next)  # rows with a successor in their segment
+    F, Q = _cv_models(t[k + 1] - t[k], accel_std_mps2)
+    x_pred = np.einsum("kij,kj->ki", F, x[k])
+    P_pred = symmetrize(F @ P[k] @ np.swapaxes(F, 1, 2) + Q)  # P_{k+1|k} = F P F' + Q
+    # C = P F' P_pred⁻¹, i.e. C' = P_pred⁻¹ F P (both P symmetric): a solve, not an inverse.
+    C = np.swapaxes(np.linalg.solve(P_pred, F @ P[k]), 1, 2)
+    gain = np.zeros((R, STATE_DIM, STATE_DIM))
+    pred_x = np.zeros((R, STATE_DIM))
+    pred_P = np.zeros((R, STATE_DIM, STATE_DIM))
+    gain[k], pred_x[k], pred_P[k] = C, x_pred, P_pred
+    return _backward(x, P, gain, pred_x, pred_P, starts, lengths)
+
+
+def _backward(x, P, gain, pred_x, pred_P, starts, lengths) -> tuple[np.ndarray, np.ndarray]:
+    """The sequential part: x_{k|T}, P_{k|T} from x_{k+1|T}, P_{k+1|T}, tracks end-aligned."""
+    xs, Ps = x.copy(), symmetrize(P)  # the last rows stay the filtered ones, symmetrised
+    order = np.argsort(-lengths, kind="stable")  # longest first: the active tracks are a prefix
+    last = (starts + lengths - 1)[order]
+    n_active_after = np.searchsorted(-lengths[order], -np.arange(1, lengths.max() + 1), side="right")
+    for e in range(1, int(lengths.max())):
+        rows = last[: n_active_after[e]] - e  # tracks with more than e rows
+        C = gain[rows]
+        xs[rows] = x[rows] + np.einsum("kij,kj->ki", C, xs[rows + 1] - pred_x[rows])
+        Ps[rows] = symmetrize(P[rows] + C @ (Ps[rows + 1] - pred_P[rows]) @ np.swapaxes(C, 1, 2))
+    return xs, Ps
+
+
+def _cv_models(dt_s: np.ndarray, accel_std_mps2: float) -> tuple[np.ndarray, np.ndarray]:
+    """Batched ``cv_transition`` and ``cv_process_noise`` (same formulas) for (K,) steps."""
+    K = dt_s.shape[0]
+    F = np.broadcast_to(np.eye(STATE_DIM), (K, STATE_DIM, STATE_DIM)).copy()
+    Q = np.zeros((K, STATE_DIM, STATE_DIM))
+    var = accel_std_mps2 * accel_std_mps2
+    dt2 = dt_s * dt_s
+    q_pp, q_pv, q_vv = 0.25 * dt2 * dt2 * var, 0.5 * dt2 * dt_s * var, dt2 * var
+    for axis in range(3):
+        p, v = axis, axis + 3
+        F[:, p, v] = dt_s
+        Q[:, p, p], Q[:, p, v], Q[:, v, p], Q[:, v, v] = q_pp, q_pv, q_pv, q_vv
+    return F, Q
+
+
+def _checked(x, P, times_s, lengths, accel_std_mps2):
+    x = np.asarray(x, dtype=np.float64)
+    P = np.asarray(P, dtype=np.float64)
+    t = np.asarray(times_s, dtype=np.float64)
+    lengths = np.asarray(lengths)
+    n = STATE_DIM
+    if x.ndim != 2 or x.shape[1] != n:
+        raise InputError(f"x must have shape (R, {n}), got {x.shape}")
+    R = x.shape[0]
+    if P.shape != (R, n, n):
+        raise InputError(f"P must have shape ({R}, {n}, {n}), got {P.shape}")
+    if t.shape != (R,):
+        raise InputError(f"times_s must have shape ({R},), got {t.shape}")
+    if lengths.ndim != 1 or lengths.dtype.kind not in "iu" or np.any(lengths < 0) or int(lengths.sum()) != R:
+        raise InputError(f"lengths must be non-negative integers adding up to {R} rows, got {lengths.tolist()[:8]}")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P)) and np.all(np.isfinite(t))):
+        raise InputError("x, P and times_s must be finite")
+    if not (np.isfinite(accel_std_mps2) and accel_std_mps2 > 0):
+        raise InputError(f"accel_std_mps2 must be finite and > 0, got {accel_std_mps2}")
+    lengths = lengths.astype(np.int64)
+    inner = np.ones(R, bool)
+    inner[(np.cumsum(lengths) - 1)[lengths > 0]] = False
+    back = np.flatnonzero(inner[:-1] & (np.diff(t) < 0)) if R > 1 else np.zeros(0, np.int64)
+    if back.size:
+        r = int(back[0])
+        raise InputError(f"times_s must not decrease within a segment: row {r + 1} at {t[r + 1]} s after {t[r]} s")
+    return x, P, t, lengths
