@@ -93,16 +93,76 @@ def bench_file(rig: Rig, n_drones: int, seconds: float, fps: float, out: Path) -
     return time.perf_counter() - t0, out.stat().st_size / 1e6
 
 
-def bench_live(rig: Rig, n_drones: int, n_frames: int, fps: float, out: Path) -> float:
-    """Mean seconds per ``log_frame`` with the live strategy (streaming to a file sink)."""
+def bench_live(rig: Rig, n_drones: int, n_frames: int, fps: float, out: Path, *, background: bool) -> tuple[float, float]:
+    """Seconds per ``log_frame`` in the caller with the live strategy (file sink), and
+    the seconds ``close`` then waits for the worker to catch up."""
     frames = list(synthetic_frames(rig, n_drones=n_drones, n_frames=n_frames, fps=fps, rng=np.random.default_rng(1)))
-    sink = RerunSink(rig, mode="file", path=out, live=True)
+    sink = RerunSink(rig, mode="file", path=out, live=True, background=background)
     t0 = time.perf_counter()
     for det, res in frames:
         sink.log_frame(det, res)
     per_frame = (time.perf_counter() - t0) / n_frames
+    t1 = time.perf_counter()
     sink.close()
-    return per_frame
+    return per_frame, time.perf_counter() - t1
+
+
+def scenario_frames(name: str, n_frames: int) -> tuple[Rig, list[FrameDetections]] | None:
+    """The detections of a catalogue scenario as frames (None when scenarios is missing)."""
+    try:
+        from scenarios.catalog import build_scenario
+    except ImportError:
+        return None
+    sc = build_scenario(name, seed=0)
+    det = sc.detections
+    frame, camera = np.asarray(det.frame), np.asarray(det.camera)
+    starts = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]])
+    out = []
+    for lo, hi in zip(starts[:n_frames], np.r_[starts[1:], frame.size][:n_frames]):
+        views = {}
+        for cam in sc.rig.names:
+            rows = lo + np.flatnonzero(camera[lo:hi] == cam)
+            views[cam] = CameraDetections(det.centers_px[rows], det.sizes_px[rows], det.scores[rows])
+        out.append(FrameDetections(int(frame[lo]), float(det.time_s[lo]), views))
+    return sc.rig, out
+
+
+def bench_tracking_overhead(out: Path, n_frames: int) -> None:
+    """swarm-50 through the real tracker, without a sink and with each strategy."""
+    try:
+        from tracker.multi_tracker import MultiDroneTracker
+    except ImportError:
+        print("tracking overhead: tracker not importable, skipped")
+        return
+    loaded = scenario_frames("swarm-50", n_frames)
+    if loaded is None:
+        print("tracking overhead: scenarios not importable, skipped")
+        return
+    rig, frames = loaded
+
+    def run(make_sink: object) -> tuple[float, float]:
+        tracker = MultiDroneTracker(rig)
+        sink = make_sink() if callable(make_sink) else None
+        t0 = time.perf_counter()
+        for frame in frames:
+            result = tracker.step(frame)
+            if sink is not None:
+                sink.log_frame(frame, result)
+        loop = time.perf_counter() - t0
+        if sink is not None:
+            sink.close()
+        return loop, time.perf_counter() - t0
+
+    variants = {
+        "offline (file)": lambda: RerunSink(rig, mode="file", path=out),
+        "live, worker process": lambda: RerunSink(rig, mode="file", path=out, live=True),
+        "live, in-process": lambda: RerunSink(rig, mode="file", path=out, live=True, background=False),
+    }
+    base = min(run(None)[0] for _ in range(3))
+    print(f"swarm-50, {len(frames)} frames, tracker alone: {1e3 * base / len(frames):.2f} ms/frame (best of 3)")
+    for name, make in variants.items():
+        loop, total = min(run(make) for _ in range(2))
+        print(f"  + {name:22s}: loop {1e3 * loop / len(frames):5.2f} ms/frame ({100 * (loop - base) / base:+5.0f} %), with close {1e3 * total / len(frames):5.2f} ms/frame")
 
 
 def main() -> None:
@@ -121,8 +181,11 @@ def main() -> None:
             mb_bar = f" (bar {bar_mb:.0f} MB)" if bar_mb else ""
             print(f"file  {n:5d} drones x {secs:6.1f} s @ {fps:.0f} fps: {wall:6.2f} s (bar {bar_s:.0f} s), {mb:7.1f} MB{mb_bar}  {'PASS' if ok else 'FAIL'}")
         for n in (50, 200, 1000):
-            per = bench_live(rig, n, 90, fps, tmpdir / f"live{n}.rrd")
-            print(f"live  {n:5d} drones: {per * 1e3:6.2f} ms per frame ({100 * per * fps:5.1f} % of a 1/{fps:.0f} s frame budget)")
+            for background in (True, False):
+                per, drain = bench_live(rig, n, 90, fps, tmpdir / f"live{n}.rrd", background=background)
+                where = "worker process" if background else "in-process    "
+                print(f"live  {n:5d} drones, {where}: caller {per * 1e3:6.2f} ms/frame, close waited {drain:5.2f} s")
+        bench_tracking_overhead(tmpdir / "track.rrd", 90 if args.quick else 600)
 
 
 if __name__ == "__main__":

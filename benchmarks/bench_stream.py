@@ -10,11 +10,14 @@ the targets (median and 99th percentile ≤ 5 ms at 50 drones, ≤ 40 ms at 1000
     python benchmarks/bench_stream.py --quick    # shorter flights
 
 "warm" excludes the first second of a run, while the tracker is still initiating tracks.
+``--gc-freeze`` calls ``gc.freeze()`` once the inputs are loaded: most of the p99 tail at 1000
+drones is the cyclic garbage collector's full passes, not the code.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import socket
 import sys
@@ -63,7 +66,7 @@ class _Drain(threading.Thread):
                 pass
 
 
-def run(name: str, duration_s: float | None, *, with_assets: bool) -> dict[str, np.ndarray]:
+def run(name: str, duration_s: float | None, *, with_assets: bool, gc_freeze: bool = False) -> dict[str, np.ndarray]:
     kw = {"duration_s": duration_s} if duration_s else {}
     s = build_scenario(name, seed=1, **kw)
     params = s.meta["params"]
@@ -80,6 +83,9 @@ def run(name: str, duration_s: float | None, *, with_assets: bool) -> dict[str, 
              "udp": UdpSink(f"udp:127.0.0.1:{port}", builder, "127.0.0.1", port),
              "sapient": SapientSink("sapient:/dev/null", builder, os.devnull, encoder)}
     tracker = MultiDroneTracker(s.rig, config)
+    if gc_freeze:  # move everything loaded so far out of the collector's reach (fewer long gen-2 pauses)
+        gc.collect()
+        gc.freeze()
     out: dict[str, list[float]] = {k: [] for k in ("step", "build", *sinks)}
     for frame in frames:
         t0 = time.perf_counter()
@@ -96,6 +102,8 @@ def run(name: str, duration_s: float | None, *, with_assets: bool) -> dict[str, 
     for sink in sinks.values():
         sink.close()
     drain.running = False
+    if gc_freeze:
+        gc.unfreeze()
     res = {k: np.array(v) * 1e3 for k, v in out.items()}
     res["warm"] = np.array([f.time_s >= 1.0 for f in frames])
     res["tracks"] = np.array([int(result.reported().sum())])
@@ -122,12 +130,14 @@ def report(name: str, res: dict[str, np.ndarray], label: str) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="5 s swarm-50, 3 s lightshow-1000")
+    ap.add_argument("--gc-freeze", action="store_true", help="gc.freeze() after loading, before the timed loop")
     args = ap.parse_args()
     for name, quick_s in (("swarm-50", 5.0), ("lightshow-1000", 3.0)):
         duration = quick_s if args.quick else None
         for with_assets in (False, True):
             label = "with assets: 1 sphere + 1 polygon" if with_assets else "no assets"
-            report(name, run(name, duration, with_assets=with_assets), label)
+            label += ", gc frozen" if args.gc_freeze else ""
+            report(name, run(name, duration, with_assets=with_assets, gc_freeze=args.gc_freeze), label)
 
 
 if __name__ == "__main__":

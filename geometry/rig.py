@@ -225,6 +225,9 @@ def save_rig(rig: Rig, path: str | os.PathLike[str]) -> None:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a rig file is meant to be shared
         os.replace(tmp, p)
     except BaseException:
         try:

@@ -209,19 +209,26 @@ def _horizontal(rng: np.random.Generator, speed: float) -> np.ndarray:
 
 
 # --------------------------------------------------------------------- motion proposals
+_SLOW_TURN_RADPS = 0.6
+
+
 def _gentle_proposal(times: np.ndarray, width_m: float) -> Callable:  # type: ignore[type-arg]
-    """Slow constant-velocity drifts, slow coordinated turns and racetracks, 0.3-1.5 m/s.
-    Turn radii stay below ~0.4 of the band width so circles fit the band."""
+    """Slow constant-velocity drifts (0.3-1.5 m/s), slow coordinated turns and racetracks
+    (0.15-0.6 rad/s). Turn radii stay below ~0.4 of the band width so circles fit the band:
+    in a narrow band the turning drones fly slower."""
     mid = float(times.mean()) if times.size else 0.0
 
     def propose(rng: np.random.Generator, anchor: np.ndarray, attempt: int):  # type: ignore[no-untyped-def]
         kind = ("cv", "turn", "racetrack")[int(rng.integers(3 if attempt < 100 else 2) + (attempt >= 100))]
         v = _horizontal(rng, rng.uniform(0.3, 1.5))
-        speed = float(np.linalg.norm(v))
         if kind == "cv":
             pos, vel = tr.constant_velocity(times, position_world=anchor, velocity_mps=v, t_ref_s=mid)
             return "constant-velocity", pos, vel
-        w = min(1.0, max(rng.uniform(0.15, 0.6), speed / (0.4 * width_m))) * rng.choice((-1.0, 1.0))
+        w = rng.uniform(0.15, _SLOW_TURN_RADPS)
+        # A slow turn that fits the band: radius v/w <= 0.4 band width, by flying slower
+        # (never by turning faster, which would make a gentle flight a tight manoeuvre).
+        v = v * min(1.0, 0.4 * width_m * w / float(np.linalg.norm(v)))
+        w *= rng.choice((-1.0, 1.0))
         if kind == "turn":
             return ("coordinated-turn", *tr.coordinated_turn(times, position_world=anchor, velocity_mps=v, yaw_rate_radps=w))
         pos, vel = tr.racetrack(times, position_world=anchor, velocity_mps=v, straight_s=rng.uniform(1.0, 4.0),

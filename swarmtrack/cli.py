@@ -283,15 +283,19 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _evaluate_and_print(truth, tracks, args, origin) -> dict:
+def _evaluate_and_print(truth, tracks, args, origin, *, brief: bool = False) -> dict:
     from scenarios.metrics import evaluate, range_error_in_band
 
     result = evaluate(truth, tracks, match_dist_m=args.match_dist, origin_world=origin, min_views=args.min_views)
-    print(result.format_table())
+    table = result.format_table()
+    if brief:
+        table = "\n".join(line for line in table.splitlines()
+                          if not line.strip().startswith(("[", "range [")))  # headline figures only
+    print(table)
     lo, hi = args.band
     band = range_error_in_band(result, lo, hi)
-    print(f"  mean range error at {lo:g}-{hi:g} m: {band:.2f} % (the paper: 23 %)" if np.isfinite(band)
-          else f"  no matches at {lo:g}-{hi:g} m")
+    if np.isfinite(band):
+        print(f"  mean range error at {lo:g}-{hi:g} m: {band:.2f} % (the paper: 23 %)")
     summary = result.summary()
     summary["band_m"] = [lo, hi]
     summary["band_range_error_pct"] = None if not np.isfinite(band) else band
@@ -344,7 +348,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"demo: {len(scenario.truth.frame)} truth rows, {len(detections)} detections; tracked {stats.frames} frames "
           f"in {stats.total_secs:.2f} s (tracker {stats.tracker_fps:.0f} frames/s), {stats.track_ids} track ids")
     origin = np.mean([c.center_world for c in rig.cameras], axis=0)
-    summary = _evaluate_and_print(read_truth(out / "truth.csv"), read_tracks(out / "tracks.csv"), args, origin)
+    summary = _evaluate_and_print(read_truth(out / "truth.csv"), read_tracks(out / "tracks.csv"), args, origin, brief=True)
     write_json_atomic(out / "eval.json", summary)
     print(f"demo: files in {out}/ (rig.json, truth.csv, detections.csv, tracks.csv, eval.json"
           + (", demo.rrd)" if sinks else ")"))

@@ -22,9 +22,12 @@ The entity tree and the default layout are in ``swarmtrack.rerun_blueprint``.
 
 from __future__ import annotations
 
-import multiprocessing
-import queue
-import threading
+import contextlib
+import os
+import pickle
+import select
+import subprocess
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -319,6 +322,24 @@ class _BoxRows:
         return _BoxRows(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("centers_px", "sizes_px", "scores", "assigned")))
 
 
+@dataclass(frozen=True)
+class _FrameCopy:
+    """What the sink keeps of one frame: all it draws, none of the tracker's arrays."""
+
+    frame: int
+    time_s: float
+    tracks: _TrackRows
+    measurements: np.ndarray  # (K, 3) float32, world frame
+    boxes: dict[str, _BoxRows]  # cameras that delivered this frame
+    events: tuple[TrackEvent, ...]
+
+    @staticmethod
+    def of(detections: FrameDetections, result: FrameResult) -> _FrameCopy:
+        boxes = {name: _BoxRows.of(name, view, result) for name, view in detections.views.items()}
+        measurements = np.array(result.measurements_world, dtype=np.float32).reshape(-1, 3)
+        return _FrameCopy(int(result.frame), float(result.time_s), _TrackRows.of(result), measurements, boxes, tuple(result.events))
+
+
 # --------------------------------------------------------------------------- what is drawn
 
 
@@ -406,13 +427,15 @@ class RerunLogger:
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
         self._closed = False
-        self._frames: list[tuple[int, float]] = []  # offline: every frame; live: frames of the unsent series
-        self._tracks: list[_TrackRows] = []  # same frames as _frames
-        self._measurements: list[np.ndarray] = []  # offline only
-        self._boxes: dict[str, tuple[list[int], list[_BoxRows]]] = {}  # offline only: frame index, rows
+        # frames not sent yet (offline: all of them): (frame, time), tracks, measurements, boxes
+        self._frames: list[tuple[int, float]] = []
+        self._tracks: list[_TrackRows] = []
+        self._measurements: list[np.ndarray] = []
+        self._boxes: dict[str, tuple[list[int], list[_BoxRows]]] = {}  # camera -> frame indices, rows
+        self._series: list[tuple[int, float, _TrackRows]] = []  # time-series rows not sent yet
         self._events: list[TrackEvent] = []
         self._styled_ids: set[int] = set()
-        self._prev_ids = np.zeros(0, dtype=np.int64)  # live trails: last frame's tracks, sorted
+        self._prev_ids = np.zeros(0, dtype=np.int64)  # the last frame sent, for trails; sorted
         self._prev_pos = np.zeros((0, 3))
         self._open_sinks()
         self._log_static()
@@ -472,53 +495,58 @@ class RerunLogger:
 
     # ---- per frame
 
-    def log_frame(self, detections: FrameDetections, result: FrameResult) -> None:
-        """Record one frame. Reads its inputs only (copies what it keeps)."""
+    def log_frame(self, detections: FrameDetections, result: FrameResult, *, defer: bool = False) -> None:
+        """Record one frame. Reads its inputs only (copies what it keeps).
+
+        Live, the frame is logged at once unless ``defer`` (then at the next ``flush``);
+        offline, everything waits for ``close``.
+        """
+        self.log_copy(_FrameCopy.of(detections, result), defer=defer)
+
+    def log_copy(self, copy: _FrameCopy, *, defer: bool = False) -> None:
+        """``log_frame`` for what ``_FrameCopy.of`` kept of a frame."""
         if self._closed:
             raise RuntimeError("log_frame called after close()")
-        frame, time_s = int(result.frame), float(result.time_s)
-        tracks = _TrackRows.of(result)
-        boxes = {name: _BoxRows.of(name, view, result) for name, view in detections.views.items()}
-        measurements = np.array(result.measurements_world, dtype=np.float32).reshape(-1, 3)
-        self._frames.append((frame, time_s))
-        self._tracks.append(tracks)
-        self._events.extend(result.events)
-        if self.live:
-            self._log_live(frame, time_s, tracks, boxes, measurements)
-        else:
-            self._measurements.append(measurements)
-            for name, rows in boxes.items():
-                entry = self._boxes.setdefault(name, ([], []))
-                entry[0].append(len(self._frames) - 1)
-                entry[1].append(rows)
+        self._frames.append((copy.frame, copy.time_s))
+        self._tracks.append(copy.tracks)
+        self._measurements.append(copy.measurements)
+        for name, rows in copy.boxes.items():
+            entry = self._boxes.setdefault(name, ([], []))
+            entry[0].append(len(self._frames) - 1)
+            entry[1].append(rows)
+        self._series.append((copy.frame, copy.time_s, copy.tracks))
+        self._events.extend(copy.events)
+        if self.live and not defer:
+            self.flush()
 
-    def _log_live(self, frame: int, time_s: float, tracks: _TrackRows, boxes: dict[str, _BoxRows], measurements: np.ndarray) -> None:
-        """One ``log`` per entity with all of the frame's instances; time series every few seconds."""
-        rec = self.rec
+    def flush(self) -> None:
+        """Send the frames held: one ``log`` per entity for a single frame, columns for several."""
+        if len(self._frames) == 1:
+            self._log_one_frame()
+        elif self._frames:
+            self._send_frames()
+        self._frames, self._tracks, self._measurements, self._boxes = [], [], [], {}
+        self._send_events()
+        if self._series and (self._series[-1][1] - self._series[0][1] >= self.plot_flush_secs or not self.live):
+            self._send_series()
+
+    def _log_one_frame(self) -> None:
+        """Live: all of the frame's instances of an entity in one ``log`` call."""
+        rec, (frame, time_s), tracks = self.rec, self._frames[0], self._tracks[0]
         rec.set_time(bp.FRAME_TIMELINE, sequence=frame)
         rec.set_time(bp.TIME_TIMELINE, duration=time_s)
-        for name, box_rows in boxes.items():
-            rec.log(bp.detections_path(name), rr.Boxes2D.from_fields(**box_fields(box_rows)))
-        rec.log(bp.MEASUREMENTS, rr.Points3D(positions=measurements))
+        for name, (_, parts) in self._boxes.items():
+            rec.log(bp.detections_path(name), rr.Boxes2D.from_fields(**box_fields(parts[0])))
+        rec.log(bp.MEASUREMENTS, rr.Points3D(positions=self._measurements[0]))
         fields = track_fields(tracks, velocity_arrow_secs=self.velocity_arrow_secs)
         for path, (archetype, values, _) in fields.items():
             rec.log(path, archetype(**values))
-        pos = tracks.states[:, POS]
-        strips, rows = trail_segments(self._prev_ids, self._prev_pos, tracks.ids, pos)
-        order = np.argsort(tracks.ids, kind="stable")
-        self._prev_ids, self._prev_pos = tracks.ids[order], pos[order]
+        strips, rows = trail_segments(self._prev_ids, self._prev_pos, tracks.ids, tracks.states[:, POS])
         rec.log(bp.TRAILS, rr.LineStrips3D(strips=strips.astype(np.float32), colors=fields[bp.TRACKS][1]["colors"][rows]))
-        if self._events:
-            self._send_events()
-        if time_s - self._frames[0][1] >= self.plot_flush_secs:
-            self._send_series()
+        self._remember_last(tracks)
 
-    # ---- columnar sends
-
-    def _send_offline(self) -> None:
-        """Everything buffered, one ``send_columns`` per entity, one partition per frame."""
-        if not self._frames:
-            return
+    def _send_frames(self) -> None:
+        """Several frames: one ``send_columns`` per entity, one partition per frame."""
         frames = np.array([f for f, _ in self._frames], dtype=np.int64)
         times = np.array([t for _, t in self._frames])
         tracks = _TrackRows.concat(self._tracks)
@@ -528,29 +556,39 @@ class RerunLogger:
         for path, (archetype, values, mask) in fields.items():
             lengths = np.bincount(row_frame if mask is None else row_frame[mask], minlength=frames.size)
             self.rec.send_columns(path, indexes=index, columns=archetype.columns(**values).partition(lengths))
-        strips, rows = bulk_trail_segments(tracks.ids, row_frame, tracks.states[:, POS])
-        trail_columns = rr.LineStrips3D.columns(strips=strips.astype(np.float32), colors=fields[bp.TRACKS][1]["colors"][rows])
-        self.rec.send_columns(bp.TRAILS, indexes=index, columns=trail_columns.partition(np.bincount(row_frame[rows], minlength=frames.size)))
-        meas_lengths = [m.shape[0] for m in self._measurements]
-        meas_columns = rr.Points3D.columns(positions=np.concatenate(self._measurements)).partition(meas_lengths)
-        self.rec.send_columns(bp.MEASUREMENTS, indexes=index, columns=meas_columns)
+        self._send_trails(tracks, row_frame, fields[bp.TRACKS][1]["colors"], index, frames.size)
+        meas = rr.Points3D.columns(positions=np.concatenate(self._measurements)).partition([m.shape[0] for m in self._measurements])
+        self.rec.send_columns(bp.MEASUREMENTS, indexes=index, columns=meas)
         for name, (frame_idx, parts) in self._boxes.items():
             columns = rr.Boxes2D.columns(**box_fields(_BoxRows.concat(parts))).partition([len(p.scores) for p in parts])
             self.rec.send_columns(bp.detections_path(name), indexes=_time_columns(frames[frame_idx], times[frame_idx]), columns=columns)
-        self._measurements.clear()
-        self._boxes.clear()
+        self._remember_last(self._tracks[-1])
+
+    def _send_trails(self, tracks: _TrackRows, row_frame: np.ndarray, colors: np.ndarray, index: list[rr.TimeColumn], n_frames: int) -> None:
+        # the last frame sent before goes in front as frame -1, so trails continue across sends
+        n_prev = self._prev_ids.size
+        ids = np.concatenate([self._prev_ids, tracks.ids])
+        pos = np.concatenate([self._prev_pos, tracks.states[:, POS]])
+        strips, rows = bulk_trail_segments(ids, np.concatenate([np.full(n_prev, -1), row_frame]), pos)
+        rows = rows - n_prev  # frame -1 rows never end a segment
+        columns = rr.LineStrips3D.columns(strips=strips.astype(np.float32), colors=colors[rows])
+        self.rec.send_columns(bp.TRAILS, indexes=index, columns=columns.partition(np.bincount(row_frame[rows], minlength=n_frames)))
+
+    def _remember_last(self, tracks: _TrackRows) -> None:
+        order = np.argsort(tracks.ids, kind="stable")
+        self._prev_ids, self._prev_pos = tracks.ids[order], tracks.states[order][:, POS]
 
     def _send_series(self) -> None:
         """Per track and metric, one ``send_columns`` of the rows not sent yet."""
-        if not self._tracks:
+        if not self._series:
             return
-        tracks = _TrackRows.concat(self._tracks)
-        lengths = [p.ids.size for p in self._tracks]
-        frames = np.repeat([f for f, _ in self._frames], lengths).astype(np.int64)
-        times = np.repeat([t for _, t in self._frames], lengths).astype(np.float64)
-        self._frames, self._tracks = [], []
+        series, self._series = self._series, []
+        tracks = _TrackRows.concat([t for _, _, t in series])
+        lengths = [t.ids.size for _, _, t in series]
         order = np.argsort(tracks.ids, kind="stable")  # keeps frame order within a track
-        ids, frames, times = tracks.ids[order], frames[order], times[order]
+        ids = tracks.ids[order]
+        frames = np.repeat(np.array([f for f, _, _ in series], dtype=np.int64), lengths)[order]
+        times = np.repeat(np.array([t for _, t, _ in series], dtype=np.float64), lengths)[order]
         values = {m: v[order] for m, v in series_values(tracks, self.rig_center_world).items()}
         starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]]) if ids.size else np.zeros(0, int)
         for lo, hi in zip(starts, np.r_[starts[1:], ids.size]):
@@ -602,10 +640,8 @@ class RerunLogger:
         if self._closed:
             return
         self._closed = True
-        if not self.live:
-            self._send_offline()
+        self.flush()
         self._send_series()
-        self._send_events()
         self.rec.flush()
         if self.mode != "serve":  # a served recording must stay reachable until the process ends
             self.rec.disconnect()
@@ -654,8 +690,7 @@ class RerunSink:
     plot_flush_secs : live: the time series are sent once they span this long (one
         ``send_columns`` per track and metric; the plots lag by at most this much).
     background : live only (default True): log from a worker process, so that the
-        tracking process only copies each frame into a queue. The worker blocks the
-        caller only when ``queue_frames`` frames are waiting.
+        tracking process only pickles each frame into a pipe (see ``_Worker``).
     """
 
     def __init__(
@@ -672,7 +707,6 @@ class RerunSink:
         velocity_arrow_secs: float = 1.0,
         plot_flush_secs: float = 2.0,
         background: bool = True,
-        queue_frames: int = 256,
     ) -> None:
         _check_options(mode, path, trail_secs)
         self.mode = mode
@@ -686,7 +720,7 @@ class RerunSink:
         self._worker: _Worker | None = None
         self._logger: RerunLogger | None = None
         if self.background:
-            self._worker = _Worker(rig, options, queue_frames)
+            self._worker = _Worker(rig, options)
             self.url = self._worker.url
         else:
             self._logger = RerunLogger(rig, **options)
@@ -695,7 +729,7 @@ class RerunSink:
     def log_frame(self, detections: FrameDetections, result: FrameResult) -> None:
         """Record one frame; reads its inputs only."""
         if self._worker is not None:
-            self._worker.send(("frame", detections, result))
+            self._worker.send(("frame", detections, result))  # pickling as is beats copying first
         elif self._logger is not None:
             self._logger.log_frame(detections, result)
 
@@ -722,73 +756,155 @@ class RerunSink:
 
 # --------------------------------------------------------------------------- background worker
 
+_WORKER_START_SECS = 60.0
+_PIPE_BYTES = 1 << 20  # slack between caller and worker before the caller waits
+_WORKER_CODE = "from swarmtrack.rerun_sink import _worker_main; _worker_main()"
+
 
 class _Worker:
-    """A child process that owns the Rerun stream (a ``RerunLogger`` with ``live=True``).
+    """A child Python process that owns the Rerun stream (a live ``RerunLogger``).
 
-    Frames travel pickled through a bounded queue: the tracking process pays only the copy,
-    and Rerun's Python-side conversions run on another core.
+    Messages go pickled through the child's stdin: the tracking process pays the pickling
+    and a pipe write (tens of microseconds); Rerun's conversions run on another core.
+    A plain subprocess rather than ``multiprocessing``: the caller's main module is never
+    re-imported, so scripts need no ``if __name__ == "__main__"`` guard. When the worker
+    falls ``_PIPE_BYTES`` behind, the write waits (back-pressure, nothing is dropped).
     """
 
-    def __init__(self, rig: Any, options: dict[str, Any], queue_frames: int) -> None:
-        ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds Rerun threads
-        self._inbox: Any = ctx.Queue(maxsize=max(1, int(queue_frames)))
-        replies: Any = ctx.Queue()
-        self._process = ctx.Process(target=_worker_main, args=(rig, options, self._inbox, replies), daemon=True, name="swarmtrack-rerun")
-        self._process.start()
-        try:
-            kind, value = replies.get(timeout=_WORKER_START_SECS)
-        except queue.Empty:
-            self._process.terminate()
-            raise RuntimeError(f"the Rerun worker did not start within {_WORKER_START_SECS:.0f} s") from None
-        if kind == "error":
-            self._process.join(timeout=5)
+    def __init__(self, rig: Any, options: dict[str, Any]) -> None:
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([p for p in sys.path if p]))
+        self._process = subprocess.Popen([sys.executable, "-c", _WORKER_CODE], stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        if self._process.stdin is None or self._process.stdout is None:  # not with PIPE; for the type checker
+            raise RuntimeError("the Rerun worker has no pipes")
+        self._to_worker, self._from_worker = self._process.stdin, self._process.stdout
+        _widen_pipe(self._to_worker)
+        self._closed = False
+        self.send(("init", rig, options))
+        kind, value = self._reply(_WORKER_START_SECS)
+        if kind != "ready":
+            self._process.wait(timeout=10)
             raise _worker_error(value)
         self.url: str | None = value
-        self._closed = False
 
     def send(self, message: tuple[Any, ...]) -> None:
         if self._closed:
             raise RuntimeError("log_frame called after close()")
-        if not self._process.is_alive():
-            raise RuntimeError(f"the Rerun worker exited (code {self._process.exitcode})")
-        self._inbox.put(message)
+        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            self._to_worker.write(len(data).to_bytes(8, "little") + data)
+            self._to_worker.flush()
+        except (BrokenPipeError, OSError) as err:
+            raise RuntimeError(f"the Rerun worker exited (code {self._process.poll()}); see its stderr") from err
+
+    def _reply(self, timeout_s: float) -> tuple[str, Any]:
+        ready, _, _ = select.select([self._from_worker], [], [], timeout_s)
+        if not ready:
+            self._process.kill()
+            raise RuntimeError(f"the Rerun worker did not answer within {timeout_s:.0f} s")
+        try:
+            reply: tuple[str, Any] = pickle.load(self._from_worker)
+        except EOFError:
+            return "error", f"RuntimeError: the Rerun worker exited (code {self._process.wait()}); see its stderr"
+        return reply
 
     def close(self, *, wait: bool) -> None:
+        """Flush the worker; ``wait=False`` (serve) leaves it serving until this process ends."""
         if self._closed:
             return
+        self.send(("close",))
         self._closed = True
-        self._inbox.put(("close",))
         if wait:
-            self._process.join()
-            if self._process.exitcode != 0:
-                raise RuntimeError(f"the Rerun worker failed (exit code {self._process.exitcode}); see its stderr")
+            kind, value = self._reply(timeout_s=3600.0)
+            self._to_worker.close()
+            self._process.wait()
+            if kind != "closed":
+                raise _worker_error(value)
 
 
-_WORKER_START_SECS = 60.0
+def _widen_pipe(stream: Any) -> None:
+    """Grow the pipe buffer where the OS allows (Linux), else keep its default."""
+    try:
+        import fcntl
+
+        fcntl.fcntl(stream.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), _PIPE_BYTES)
+    except (ImportError, OSError):
+        pass
 
 
 def _worker_error(text: str) -> Exception:
-    kind, _, message = text.partition(": ")
+    kind, _, message = str(text).partition(": ")
     return InputError(message) if kind == "InputError" else RuntimeError(f"Rerun worker: {text}")
 
 
-def _worker_main(rig: Any, options: dict[str, Any], inbox: Any, replies: Any) -> None:
-    """Entry point of the worker process."""
+class _MessageReader:
+    """Length-prefixed pickles from a pipe, with a non-blocking "anything more?" read."""
+
+    def __init__(self, fd: int) -> None:
+        self._fd = fd
+        self._buf = bytearray()
+
+    def next(self, *, block: bool = True) -> Any:
+        """The next message; ``None`` when ``block`` is False and none has fully arrived."""
+        while True:
+            if len(self._buf) >= 8:
+                size = int.from_bytes(self._buf[:8], "little")
+                if len(self._buf) >= 8 + size:
+                    message = pickle.loads(self._buf[8 : 8 + size])
+                    del self._buf[: 8 + size]
+                    return message
+            if not block and not select.select([self._fd], [], [], 0)[0]:
+                return None
+            chunk = os.read(self._fd, _PIPE_BYTES)
+            if not chunk:
+                raise EOFError
+            self._buf += chunk
+
+
+def _worker_main() -> None:
+    """Entry point of the worker process: messages from stdin until close or EOF.
+
+    It takes every frame that has arrived before logging: one frame goes out with
+    per-frame ``log`` calls, a backlog of several with ``send_columns`` (several times
+    cheaper per frame), so the worker catches up instead of holding the tracker back.
+    """
+    replies = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)  # anything printed goes to stderr; stdout carries only the replies
+    inbox = _MessageReader(sys.stdin.fileno())
+
+    def reply(*message: Any) -> None:
+        pickle.dump(message, replies)
+        replies.flush()
+
+    _, rig, options = inbox.next()
     try:
         logger = RerunLogger(rig, **{**options, "live": True})
-    except Exception as err:  # noqa: BLE001 (any failure is reported to the parent, which raises it)
-        replies.put(("error", f"{type(err).__name__}: {err}"))
+    except Exception as err:  # noqa: BLE001 (any failure goes to the parent, which raises it)
+        reply("error", f"{type(err).__name__}: {err}")
         return
-    replies.put(("ready", logger.url))
-    while True:
-        message = inbox.get()
-        if message[0] == "frame":
-            logger.log_frame(message[1], message[2])
-        elif message[0] == "image":
-            logger.log_image(*message[1:5], color_model=message[5])
-        else:
-            break
+    reply("ready", logger.url)
+    running = True
+    while running:
+        try:
+            message = inbox.next()
+            while message is not None:
+                running = _handle(logger, message)
+                message = inbox.next(block=False) if running else None
+        except EOFError:  # the parent went away
+            running = False
+        logger.flush()
     logger.close()
+    reply("closed", None)
     if logger.mode == "serve":
-        threading.Event().wait()  # keep serving; the daemon process ends with its parent
+        with contextlib.suppress(EOFError):
+            inbox.next()  # keep serving until the parent closes the pipe (it exits)
+
+
+def _handle(logger: RerunLogger, message: tuple[Any, ...]) -> bool:
+    """Apply one message (frames are deferred to the next flush); False on close."""
+    if message[0] == "frame":
+        logger.log_frame(message[1], message[2], defer=True)
+    elif message[0] == "image":
+        logger.log_image(*message[1:5], color_model=message[5])
+    else:
+        return False
+    return True

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from scipy.stats import chi2
 
 from geometry.errors import InputError
+from tracker.imm import ImmConfig
 
 _INT_FIELDS = ("confirm_hits", "confirm_window", "iekf_iterations")
 # Infinity is a meaningful setting for limits (never retire, no range limit), not for noises.
@@ -36,6 +37,10 @@ class TrackerConfig:
         of each other's epipolar line.
     size_ratio_sigma : relative std of detection box sizes, for the stereo size cue
         (0 turns the cue off).
+    motion : ``"cv"`` (constant velocity, white-noise acceleration) or ``"imm"`` (an
+        interacting multiple model of CV and constant acceleration; its CV model uses
+        ``accel_std_mps2``, the rest comes from ``imm``).
+    imm : settings of the IMM (used when ``motion == "imm"``).
     """
 
     pixel_sigma_px: float = 1.0
@@ -53,11 +58,19 @@ class TrackerConfig:
     iekf_iterations: int = 2
     epipolar_gate_sigmas: float = 4.0
     size_ratio_sigma: float = 0.3
+    motion: str = "cv"
+    imm: ImmConfig = field(default_factory=ImmConfig)
 
     def __post_init__(self) -> None:
         positive = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "max_coast_secs",
                     "max_range_m", "epipolar_gate_sigmas", "reacquire_max_dist_m")
+        if self.motion not in ("cv", "imm"):
+            raise InputError(f"tracker config motion: must be 'cv' or 'imm', got {self.motion!r}")
+        if not isinstance(self.imm, ImmConfig):
+            raise InputError(f"tracker config imm: must be an ImmConfig, got {type(self.imm).__name__}")
         for f in fields(self):
+            if f.name in ("motion", "imm"):
+                continue
             value = getattr(self, f.name)
             integral = f.name in _INT_FIELDS
             allowed = (int, np.integer) if integral else (int, float, np.integer, np.floating)
@@ -85,6 +98,11 @@ class TrackerConfig:
                 raise InputError(f"tracker config {name}: must be >= 0, got {getattr(self, name)}")
         if self.min_range_m >= self.max_range_m:
             raise InputError(f"tracker config min_range_m: must be < max_range_m ({self.max_range_m}), got {self.min_range_m}")
+
+    @property
+    def n_models(self) -> int:
+        """Motion models per track: 0 for the plain CV filter, 2 for the IMM."""
+        return 2 if self.motion == "imm" else 0
 
     def gate_chi2(self, dof: int) -> float:
         """Chi-square gate for a ``dof``-dimensional innovation at ``gate_prob``."""

@@ -217,10 +217,13 @@ def mix(x: np.ndarray, P: np.ndarray, mu: np.ndarray, M: np.ndarray) -> tuple[np
     cbar = np.einsum("ni,...ij->nj", mu, M)  # c̄_j = Σ_i μ_i M_ij
     with np.errstate(divide="ignore", invalid="ignore"):
         omega = np.where(cbar[:, None, :] > 0, mu[:, :, None] * M / cbar[:, None, :], 0.0)  # ω_ij
-    x0 = np.einsum("nij,nid->njd", omega, x)
-    d = x[:, :, None, :] - x0[:, None, :, :]  # (N, i, j, n): x_i - x0_j
-    spread = np.einsum("nijd,nije->nijde", d, d)
-    P0 = np.einsum("nij,nijde->njde", omega, P[:, :, None] + spread)
+    x0 = np.swapaxes(omega, 1, 2) @ x  # x0_j = Σ_i ω_ij x_i
+    N, r, n = x.shape
+    Pf = P.reshape(N, r, n * n)
+    P0 = (np.swapaxes(omega, 1, 2) @ Pf).reshape(N, r, n, n)  # Σ_i ω_ij P_i
+    for j in range(r):  # + Σ_i ω_ij d_ij d_ij', as D' D with D_i = sqrt(ω_ij) d_ij
+        D = np.sqrt(omega[:, :, j])[:, :, None] * (x - x0[:, j][:, None, :])  # (N, i, n)
+        P0[:, j] += np.swapaxes(D, 1, 2) @ D
     return x0, kalman.symmetrize(P0), cbar
 
 

@@ -43,13 +43,14 @@ def update(
     of ``S`` decouples): batches may mix tracks seen by different subsets of cameras.
     """
     Ht = np.swapaxes(H, -1, -2)
-    S = innovation_covariance(P, H, R)
+    PHt = P @ Ht
+    S = symmetrize(H @ PHt + R)
     S_inv = symmetrize(np.linalg.inv(S))  # m ≤ 2 × cameras: tiny SPD blocks
-    K = P @ Ht @ S_inv  # K = P H' S⁻¹
-    x_new = x + np.einsum("nij,nj->ni", K, innovation)
+    K = PHt @ S_inv  # K = P H' S⁻¹
+    x_new = x + (K @ innovation[..., None])[..., 0]
     I_KH = np.eye(x.shape[-1]) - K @ H
     P_new = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
-    nis = np.einsum("ni,nij,nj->n", innovation, S_inv, innovation)
+    nis = np.sum(innovation * (S_inv @ innovation[..., None])[..., 0], axis=-1)
     return x_new, symmetrize(P_new), nis
 
 

@@ -17,7 +17,7 @@ Per frame (time from the frame's timestamp, never its index):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Iterable, Iterator
 
 import numpy as np
@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from geometry.errors import InputError
 from geometry.rig import Rig
 from geometry.triangulation import triangulate
-from tracker import kalman
+from tracker import imm, kalman
 from tracker.association import assign, gate_pairs_mahalanobis
 from tracker.config import TrackerConfig
 from tracker.motion import cv_process_noise, cv_transition
@@ -60,8 +60,9 @@ class MultiDroneTracker:
             self._cameras, pixel_sigma_px=cfg.pixel_sigma_px, gate_sigmas=cfg.epipolar_gate_sigmas,
             min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m, size_ratio_sigma=cfg.size_ratio_sigma,
         )
-        self._tracks = TrackTable.empty()
-        self._dormant = TrackTable.empty()  # retired confirmed tracks
+        self._imm = replace(cfg.imm, cv_accel_std_mps2=cfg.accel_std_mps2) if cfg.motion == "imm" else None
+        self._tracks = TrackTable.empty(cfg.n_models)
+        self._dormant = TrackTable.empty(cfg.n_models)  # retired confirmed tracks
         self._dormant_state_s = np.zeros(0)  # time each dormant state refers to (its retirement)
         self._next_id = 1
         self._time: float | None = None
@@ -119,6 +120,7 @@ class MultiDroneTracker:
             covariances=_readonly(tr.P), age_s=t - tr.born_s, time_since_update_s=t - tr.last_update_s,
             nis=nis, nis_dof=nis_dof, camera_masks=masks, assignments=assignments,
             measurements_world=measurements, events=tuple(events),
+            mode_probs=tr.mode_probs.copy() if self._imm is not None else None,
         )
 
     # ------------------------------------------------------------------ steps
@@ -129,11 +131,31 @@ class MultiDroneTracker:
             raise InputError(f"frame {frame}: time {t:.6f} s is before the previous frame's {self._time:.6f} s")
         dt = 0.0 if self._time is None else t - self._time
         if dt > 0 and len(self._tracks):
-            F = cv_transition(dt)
-            Q = cv_process_noise(dt, self.config.accel_std_mps2)
-            x, P = kalman.predict(self._tracks.x, self._tracks.P, F, Q)
-            self._tracks = self._tracks.with_(x=x, P=P)
+            if self._imm is not None:
+                self._tracks = self._predict_imm(self._tracks, dt)
+            else:
+                F = cv_transition(dt)
+                Q = cv_process_noise(dt, self.config.accel_std_mps2)
+                x, P = kalman.predict(self._tracks.x, self._tracks.P, F, Q)
+                self._tracks = self._tracks.with_(x=x, P=P)
         self._time, self._frame = t, frame
+
+    def _predict_imm(self, tracks: TrackTable, dt: float) -> TrackTable:
+        """IMM interaction + per-model prediction; ``x``/``P`` become the combined prediction
+        weighted by the predicted mode probabilities, which ``mode_probs`` now holds."""
+        M = imm.mode_transition_matrix(dt, self._imm.mean_sojourn_secs)
+        x0, P0, cbar = imm.mix(tracks.model_x, tracks.model_P, tracks.mode_probs, M)
+        mx, mP = imm.predict(x0, P0, *imm.imm_models(dt, self._imm))
+        xc, Pc = imm.combine(mx, mP, cbar)
+        return tracks.with_(x=xc[:, :6], P=Pc[:, :6, :6], model_x=mx, model_P=mP, mode_probs=cbar)
+
+    def _new_models(self, x: np.ndarray, P: np.ndarray) -> dict[str, np.ndarray]:
+        """Model columns for tracks (re)started at ``x (n, 6)``, ``P (n, 6, 6)``."""
+        n = x.shape[0]
+        if self._imm is None:
+            return {"model_x": np.zeros((n, 0, 9)), "model_P": np.zeros((n, 0, 9, 9)), "mode_probs": np.zeros((n, 0))}
+        mx, mP, mu = imm.initial_models(x, P, self._imm)
+        return {"model_x": mx, "model_P": mP, "mode_probs": mu}
 
     def _views(self, frame: FrameDetections) -> list[tuple[int, CameraDetections, np.ndarray]]:
         """(camera index, detections, ideal pixels) for each camera that delivered this frame."""
@@ -248,10 +270,21 @@ class MultiDroneTracker:
         if extra is not None and np.any(extra > 0):
             R = R + np.repeat(extra, 2, axis=1)[:, :, None] * np.eye(2 * len(cams))
         x, P = self._tracks.x.copy(), self._tracks.P.copy()
-        x[rows], P[rows], nis[rows] = kalman.iterated_update(
-            x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations)
+        if self._imm is not None:
+            tr = self._tracks
+            mx, mP, mu = tr.model_x.copy(), tr.model_P.copy(), tr.mode_probs.copy()
+            mx[rows], mP[rows], loglik, nis_m = imm.update(mx[rows], mP[rows], z, measure, R, valid=valid,
+                                                           iterations=self.config.iekf_iterations)
+            mu[rows] = imm.mode_probabilities(tr.mode_probs[rows], loglik)
+            xc, Pc = imm.combine(mx[rows], mP[rows], mu[rows])
+            x[rows], P[rows] = xc[:, :6], Pc[:, :6, :6]
+            nis[rows] = np.sum(tr.mode_probs[rows] * nis_m, axis=1)  # prediction-weighted NIS
+            self._tracks = tr.with_(x=x, P=P, model_x=mx, model_P=mP, mode_probs=mu)
+        else:
+            x[rows], P[rows], nis[rows] = kalman.iterated_update(
+                x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations)
+            self._tracks = self._tracks.with_(x=x, P=P)
         dof[rows] = valid.sum(axis=1)
-        self._tracks = self._tracks.with_(x=x, P=P)
         return nis, dof, masks
 
     def _merge_split_views(self, track_dets: np.ndarray, views, projections) -> "_SplitMerge":
@@ -324,6 +357,9 @@ class MultiDroneTracker:
         P[rows, :3, :3] = np.asarray(merge.covariances)
         P[rows, 3:, 3:] = np.eye(3) * self.config.init_speed_std_mps**2
         self._tracks = self._tracks.with_(x=x, P=P)
+        if self._imm is not None:
+            cols = self._new_models(x[rows], P[rows])
+            self._tracks = self._tracks.with_(**{k: _set_rows(getattr(self._tracks, k), rows, v) for k, v in cols.items()})
         masks = masks.copy()
         for r, (a, b) in zip(rows, merge.pairs):
             masks[r] = (1 << a) | (1 << b)
@@ -519,7 +555,8 @@ class MultiDroneTracker:
         P[:, 3:, 3:] = np.eye(3) * self.config.init_speed_std_mps**2
         born = TrackTable(ids=ids, x=x, P=P, status=np.full(n, TrackStatus.TENTATIVE, np.int8),
                           born_s=np.full(n, t), last_update_s=np.full(n, t), hits=np.ones(n, np.int64),
-                          n_frames=np.ones(n, np.int64), short_streak=np.zeros(n, np.int64))
+                          n_frames=np.ones(n, np.int64), short_streak=np.zeros(n, np.int64),
+                          **self._new_models(x, P))
         self._tracks = self._tracks.concat(born)
         for k in range(n):
             events.append(TrackEvent(t, frame, int(ids[k]), "born", f"{int((det[k] >= 0).sum())}-view stereo match"))
@@ -627,6 +664,12 @@ def _inverse_2x2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _in_image(uv: np.ndarray, width: int, height: int, margin: float) -> np.ndarray:
     return (uv[:, 0] >= -margin) & (uv[:, 0] <= width + margin) & (uv[:, 1] >= -margin) & (uv[:, 1] <= height + margin)
+
+
+def _set_rows(a: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
+    out = a.copy()
+    out[rows] = values
+    return out
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

@@ -94,6 +94,8 @@ class FrameResult:
     measurements_world : (K, 3) points triangulated this frame (from the views assigned to each
         track plus leftover stereo pairs), for display only.
     events : lifecycle events of this frame.
+    mode_probs : (M, r) motion-model probabilities with ``motion="imm"`` (columns: CV, CA),
+        else None.
     """
 
     frame: int
@@ -110,6 +112,7 @@ class FrameResult:
     assignments: Mapping[str, np.ndarray] = field(default_factory=dict)
     measurements_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     events: tuple[TrackEvent, ...] = ()
+    mode_probs: np.ndarray | None = None
 
     def reported(self) -> np.ndarray:
         """Boolean mask of the tracks that go into tracks.csv (confirmed or coasting)."""

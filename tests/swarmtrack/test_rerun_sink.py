@@ -25,6 +25,7 @@ from geometry.rig import Rig
 from swarmtrack import formats
 from swarmtrack.recording import build_recording_from_files
 from swarmtrack.rerun_sink import (
+    RerunLogger,
     RerunSink,
     check_rrd_path,
     covariance_ellipsoids,
@@ -175,12 +176,28 @@ def run(rig: Rig) -> list:
     return make_run(rig)
 
 
-@pytest.fixture(scope="module", params=["offline", "live", "live-in-process"])
+def write_batched(path: Path, rig: Rig, run: list, *, truth: dict) -> Path:
+    """Live logging with the worker's catch-up pattern: backlogs of 1, 3, 1, 5, ... frames."""
+    with RerunLogger(rig, mode="file", path=path, live=True, truth=truth, trail_secs=1.0) as logger:
+        sizes = iter([1, 3, 1, 5, 2, 1, 4, 3] * 3)
+        i = 0
+        while i < len(run):
+            for det, res in run[i : i + next(sizes)]:
+                logger.log_frame(det, res, defer=True)
+                i += 1
+            logger.flush()
+    return path
+
+
+@pytest.fixture(scope="module", params=["offline", "live", "live-in-process", "live-batched"])
 def recording(request: pytest.FixtureRequest, rig: Rig, run: list, tmp_path_factory: pytest.TempPathFactory) -> Recording:
-    """The same run through each strategy: bulk columns at close; per-frame logging in a
-    worker process (the default live path, frames pickled across); per-frame in-process."""
+    """The same run through each strategy: bulk columns at close; live in the worker process
+    (the default: frames pickled across); live in-process, frame by frame; live in uneven
+    backlogs (trails must continue across sends)."""
     rr.set_strict_mode(True)
     path = tmp_path_factory.mktemp("rrd") / "run.rrd"
+    if request.param == "live-batched":
+        return Recording(write_batched(path, rig, run, truth=make_truth(run)))
     live, background = request.param != "offline", request.param == "live"
     return Recording(write(path, rig, run, live=live, background=background, truth=make_truth(run)))
 

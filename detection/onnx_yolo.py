@@ -1,0 +1,230 @@
+"""``OnnxYoloDetector``: any YOLO-family ONNX export on onnxruntime.
+
+The output layout is recognised from the output shapes and the model metadata (see
+``postprocess.infer_layout``); the views of one frame go through the network in one
+call when the model's batch axis is dynamic.
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+
+from detection.errors import DetectionError, one_line
+from detection.postprocess import LAYOUTS, Letterbox, darknet_outputs, detections_from_output, infer_layout, letterbox
+from detection.types import Detections2D
+
+_DTYPES = {"tensor(float)": np.float32, "tensor(float16)": np.float16}
+
+
+def _check_fraction(name: str, value: float) -> float:
+    if not (isinstance(value, (int, float)) and 0.0 <= float(value) <= 1.0):
+        raise DetectionError(f"{name} must be a number in [0, 1], got {value!r}")
+    return float(value)
+
+
+def _input_size(imgsz: int | Sequence[int]) -> tuple[int, int]:
+    """``imgsz`` (int, or (height, width) as ultralytics writes it) -> (width, height), multiples of 32."""
+    hw = (imgsz, imgsz) if isinstance(imgsz, (int, np.integer)) else tuple(imgsz)
+    if len(hw) != 2 or not all(isinstance(v, (int, np.integer)) and 32 <= v <= 8192 for v in hw):
+        raise DetectionError(f"imgsz must be an int or (height, width) in [32, 8192], got {imgsz!r}")
+    h, w = (int(-(-v // 32) * 32) for v in hw)  # round up to the largest YOLO stride
+    return w, h
+
+
+def _providers(requested: Sequence[str] | None) -> list[str]:
+    """The requested providers that this onnxruntime has, CPU always last; CPU alone by default."""
+    available = set(ort.get_available_providers())
+    wanted = [p for p in (requested or []) if p in available and p != "CPUExecutionProvider"]
+    return wanted + ["CPUExecutionProvider"]
+
+
+def _session(path: Path, threads: int | None, providers: Sequence[str] | None) -> ort.InferenceSession:
+    if not path.is_file():
+        raise DetectionError(f"{path}: no such model file")
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    if threads is not None:
+        if not isinstance(threads, int) or threads < 1:
+            raise DetectionError(f"threads must be a positive integer, got {threads!r}")
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+    try:
+        return ort.InferenceSession(os.fspath(path), sess_options=opts, providers=_providers(providers))
+    except Exception as err:  # onnxruntime raises its own pybind types (InvalidProtobuf, Fail, ...)
+        raise DetectionError(f"{path}: cannot load as an ONNX model: {one_line(err)[:300]}") from err
+
+
+def _class_names(metadata: Mapping[str, str]) -> dict[int, str]:
+    """Class names from ultralytics-style metadata ``names`` = "{0: 'drone', ...}", else {}."""
+    try:
+        names = ast.literal_eval(metadata.get("names", "{}"))
+    except (ValueError, SyntaxError):
+        return {}
+    if isinstance(names, (list, tuple)):
+        names = dict(enumerate(names))
+    return {int(k): str(v) for k, v in names.items()} if isinstance(names, dict) else {}
+
+
+def _static(dims: Sequence[object]) -> tuple[int, ...] | None:
+    """Output dims with a symbolic batch axis taken as 1; None if any other axis is symbolic."""
+    out = []
+    for i, d in enumerate(dims):
+        if isinstance(d, int) and d > 0:
+            out.append(d)
+        elif i == 0:
+            out.append(1)
+        else:
+            return None
+    return tuple(out)
+
+
+class OnnxYoloDetector:
+    """A YOLO-family detector exported to ONNX (YOLOv5, YOLOv8/11, YOLOv10 NMS, darknet YOLOv4).
+
+    Parameters
+    ----------
+    model_path : the ``.onnx`` file.
+    conf : keep boxes whose score is ``>= conf``.
+    nms : IoU above which a lower-scoring box of the same class is suppressed.
+    imgsz : network input size (int, or (height, width)) for models with dynamic spatial
+        axes, rounded up to a multiple of 32; a model with a fixed input size uses its own.
+    classes : class ids to keep (None: all).
+    threads : onnxruntime intra-op threads (None: onnxruntime's default).
+    providers : onnxruntime execution providers to try, e.g. ``["CUDAExecutionProvider"]``;
+        those not available here are skipped and CPU is always the fallback.
+    layout : force an output layout (one of ``postprocess.LAYOUTS``) instead of recognising it.
+    max_det : at most this many detections per image.
+
+    Images are ``(H, W, 3)`` uint8 BGR (OpenCV order) or ``(H, W)`` grey.
+    """
+
+    def __init__(
+        self, model_path: str | os.PathLike, *, conf: float = 0.25, nms: float = 0.45, imgsz: int | Sequence[int] = 640,
+        classes: Sequence[int] | None = None, threads: int | None = None, providers: Sequence[str] | None = None,
+        layout: str | None = None, max_det: int = 300,
+    ) -> None:
+        self.path = Path(model_path)
+        self.conf, self.iou = _check_fraction("conf", conf), _check_fraction("nms", nms)
+        if layout is not None and layout not in LAYOUTS:
+            raise DetectionError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+        if not isinstance(max_det, int) or max_det < 1:
+            raise DetectionError(f"max_det must be a positive integer, got {max_det!r}")
+        self.classes = None if classes is None else tuple(int(c) for c in classes)
+        self.max_det = max_det
+        self._session = _session(self.path, threads, providers)
+        self.metadata: dict[str, str] = dict(self._session.get_modelmeta().custom_metadata_map)
+        self.names = _class_names(self.metadata)
+        self._read_input(imgsz)
+        self._outputs = [o.name for o in self._session.get_outputs()]
+        self.layout = layout or self._static_layout()
+
+    @property
+    def providers(self) -> list[str]:
+        """The execution providers the session actually uses."""
+        return list(self._session.get_providers())
+
+    def _read_input(self, imgsz: int | Sequence[int]) -> None:
+        inputs = self._session.get_inputs()
+        first = inputs[0] if inputs else None
+        shape = list(first.shape) if first is not None else []
+        channels_ok = len(shape) == 4 and (shape[1] == 3 or not isinstance(shape[1], int))
+        if len(inputs) != 1 or not channels_ok:
+            got = ", ".join(f"{i.name}{list(i.shape)}" for i in inputs) or "none"
+            raise DetectionError(f"{self.path}: expected one image input [B, 3, H, W], got {got}")
+        if first.type not in _DTYPES:
+            raise DetectionError(f"{self.path}: input {first.name} has type {first.type}; expected float or float16")
+        self._input_name, self._dtype = first.name, _DTYPES[first.type]
+        batch, _, h, w = shape
+        self.batch_size: int | None = batch if isinstance(batch, int) and batch > 0 else None  # None: dynamic
+        wanted = _input_size(imgsz)  # validated even when the model fixes its own size
+        fixed = isinstance(h, int) and isinstance(w, int) and h > 0 and w > 0
+        self.input_size: tuple[int, int] = (w, h) if fixed else wanted  # (width, height)
+
+    def _static_layout(self) -> str | None:
+        """The layout from the declared output shapes; None when they are only known at run time."""
+        shapes = [_static(o.shape) for o in self._session.get_outputs()]
+        if any(s is None for s in shapes):
+            return None
+        return self._layout_of(shapes)
+
+    def _layout_of(self, shapes: Sequence[tuple[int, ...]]) -> str:
+        try:
+            return infer_layout(shapes, input_size=self.input_size, metadata=self.metadata, names=self._outputs)
+        except DetectionError as err:
+            raise DetectionError(f"{self.path}: {err}") from None
+
+    def preprocess(self, images: Sequence[np.ndarray]) -> tuple[np.ndarray, list[Letterbox]]:
+        """Letterbox, BGR -> RGB, scale to [0, 1]: (B, 3, H, W) network input and each image's mapping."""
+        boxed, maps = [], []
+        for k, image in enumerate(images):
+            img = _as_bgr(image, k)
+            out, lb = letterbox(img, self.input_size)
+            boxed.append(out)
+            maps.append(lb)
+        blob = cv2.dnn.blobFromImages(boxed, scalefactor=1.0 / 255.0, swapRB=True, crop=False)
+        return blob.astype(self._dtype, copy=False), maps
+
+    def detect(self, images: Sequence[np.ndarray]) -> list[Detections2D]:
+        """Detect in all views of one frame; one ``Detections2D`` (raw pixels) per image."""
+        if isinstance(images, np.ndarray) and images.ndim in (2, 3) and images.dtype == np.uint8:
+            raise DetectionError("detect takes a sequence of images (all views of one frame), got one array")
+        images = list(images)
+        if not images:
+            return []
+        blob, maps = self.preprocess(images)
+        return self.detect_from_outputs(self._infer(blob), maps)
+
+    def detect_from_outputs(self, outputs: Sequence[np.ndarray], maps: Sequence[Letterbox]) -> list[Detections2D]:
+        """Decode, filter, NMS and map back the raw network outputs of a batch (one letterbox per image)."""
+        layout = self.layout or self._layout_of([o.shape for o in outputs])
+        if layout == "darknet":  # the boxes output first
+            order = darknet_outputs([o.shape for o in outputs]) or (0, 1)
+            outputs = [outputs[order[0]], outputs[order[1]]]
+        return [
+            detections_from_output(layout, [o[i] for o in outputs], lb, conf=self.conf, iou=self.iou,
+                                   classes=self.classes, max_det=self.max_det)
+            for i, lb in enumerate(maps)
+        ]
+
+    def _infer(self, blob: np.ndarray) -> list[np.ndarray]:
+        """Run the network over the batch, in chunks of the model's fixed batch size if it has one."""
+        n = blob.shape[0]
+        step = self.batch_size or n
+        chunks = []
+        for start in range(0, n, step):
+            part = blob[start:start + step]
+            if part.shape[0] < step:  # a fixed batch larger than what is left: pad with blank images
+                pad = np.zeros((step - part.shape[0], *part.shape[1:]), dtype=part.dtype)
+                part = np.concatenate([part, pad])
+            chunks.append(self._run(part))
+        outputs = [np.concatenate([c[j] for c in chunks])[:n] for j in range(len(chunks[0]))]
+        for name, out in zip(self._outputs, outputs):
+            if out.shape[0] != n:
+                raise DetectionError(f"{self.path}: output {name}{list(out.shape)} does not have the batch of {n} images")
+        return outputs
+
+    def _run(self, part: np.ndarray) -> list[np.ndarray]:
+        try:
+            return [np.asarray(o) for o in self._session.run(None, {self._input_name: part})]
+        except Exception as err:  # onnxruntime's pybind errors (bad shapes inside the graph, ...)
+            raise DetectionError(f"{self.path}: inference failed on input {list(part.shape)}: {one_line(err)[:300]}") from err
+
+
+def _as_bgr(image: np.ndarray, index: int) -> np.ndarray:
+    """(H, W, 3) uint8 BGR from a BGR, BGRA or grey uint8 image; a DetectionError otherwise."""
+    img = np.asarray(image)
+    if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (1, 3, 4)) \
+            or min(img.shape[:2]) < 1:
+        raise DetectionError(f"image {index} must be (H, W, 3) uint8 BGR or (H, W) grey, got {img.shape} {img.dtype}")
+    if img.ndim == 2 or img.shape[2] == 1:
+        return cv2.cvtColor(img.reshape(img.shape[:2]), cv2.COLOR_GRAY2BGR)
+    if img.shape[2] == 4:
+        return cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    return img

@@ -1,0 +1,274 @@
+"""SAPIENT (BSI Flex 335 v2.0) detection reports from tracker output.
+
+Each reported track becomes one ``SapientMessage`` holding a ``DetectionReport``, framed for
+a byte stream as the SAPIENT middleware expects: a 4-byte unsigned little-endian length,
+then the serialized message. Messages come from the ``sapient-proto`` binding (module
+``sapient_msg.bsi_flex_335_v2_0``); docs/stream.md says why that one.
+
+Locations: SAPIENT's ``Location`` is geodetic or UTM only, so world points (x east, y north,
+z up, m) are placed on the WGS84 ellipsoid around a configured origin by a local tangent
+plane: ``lat = lat0 + n/(M + h0)``, ``lon = lon0 + e/((N + h0) cos lat0)``, ``alt = h0 + u``,
+with ``M``, ``N`` the meridian and prime-vertical radii of curvature at ``lat0``. The flat
+plane ignores the earth's curvature: at 1 km from the origin the altitude is off by about
+``d²/2R`` ≈ 8 cm and the horizontal position by millimetres.
+
+Per-axis errors: the marginal 1-σ of the position covariance along east, north and up
+(``sqrt(diag(P_pos))``, correlations dropped), east/north converted to degrees of longitude
+and latitude (the units of ``x`` and ``y``) with the same scale factors, up in metres.
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+import time
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import BinaryIO
+
+import numpy as np
+from sapient_msg.bsi_flex_335_v2_0 import (
+    detection_report_pb2,
+    location_pb2,
+    sapient_message_pb2,
+    velocity_pb2,
+)
+
+from geometry.errors import InputError
+from tracker.motion import cv_process_noise, cv_transition
+from tracker.types import FrameResult, TrackStatus
+
+SapientMessage = sapient_message_pb2.SapientMessage
+DetectionReport = detection_report_pb2.DetectionReport
+
+WGS84_A_M = 6378137.0
+WGS84_F = 1.0 / 298.257223563
+WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
+HEADER_BYTES = 4
+CLASSIFICATION = "UAV"
+_TO_CROCKFORD = bytes.maketrans(b"ABCDEFGHIJKLMNOPQRSTUVWXYZ234567", b"0123456789ABCDEFGHJKMNPQRSTVWXYZ")
+
+
+@dataclass(frozen=True)
+class GeodeticOrigin:
+    """The WGS84 point (degrees, ellipsoidal metres) at the world frame's origin; world x is east,
+    y north, z up there."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("lat_deg", "lon_deg", "alt_m"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise InputError(f"origin {name}: must be a finite number, got {value!r}")
+        if not -89.0 <= self.lat_deg <= 89.0:
+            raise InputError(f"origin lat_deg: must be in [-89, 89] (no tangent plane at the poles), got {self.lat_deg}")
+        if not -180.0 <= self.lon_deg <= 180.0:
+            raise InputError(f"origin lon_deg: must be in [-180, 180], got {self.lon_deg}")
+
+
+def parse_origin(text: str) -> GeodeticOrigin:
+    """``"LAT,LON[,ALT]"`` (degrees, degrees, metres) -> ``GeodeticOrigin``; ``InputError`` otherwise."""
+    parts = text.split(",")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) not in (2, 3):
+        raise InputError(f"--origin: expected LAT,LON[,ALT] (degrees, degrees, metres), got {text!r}")
+    return GeodeticOrigin(*values)
+
+
+def metres_per_degree(origin: GeodeticOrigin) -> tuple[float, float]:
+    """(metres per degree of latitude, metres per degree of longitude) at the origin."""
+    phi = math.radians(origin.lat_deg)
+    w = 1.0 - WGS84_E2 * math.sin(phi) ** 2
+    meridian = WGS84_A_M * (1.0 - WGS84_E2) / w ** 1.5
+    prime = WGS84_A_M / math.sqrt(w)
+    rad = math.pi / 180.0
+    return (meridian + origin.alt_m) * rad, (prime + origin.alt_m) * math.cos(phi) * rad
+
+
+def enu_to_geodetic(points_m: np.ndarray, origin: GeodeticOrigin) -> np.ndarray:
+    """World points (N, 3) (east, north, up, m) -> (N, 3) ``[lat_deg, lon_deg, alt_m]`` (local tangent plane)."""
+    m_lat, m_lon = metres_per_degree(origin)
+    p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+    return np.stack([origin.lat_deg + p[:, 1] / m_lat, origin.lon_deg + p[:, 0] / m_lon, origin.alt_m + p[:, 2]], axis=1)
+
+
+# ----------------------------------------------------------------------------- identifiers
+
+
+def ulid_string(value: int) -> str:
+    """The 26-character Crockford base-32 text of a 128-bit ULID value.
+
+    26 characters hold 130 bits, the value right-aligned: shifting it left by 6 fills 17
+    bytes whose first 26 RFC 4648 base-32 characters are those 130 bits."""
+    return base64.b32encode((value << 6).to_bytes(17, "big"))[:26].translate(_TO_CROCKFORD).decode()
+
+
+def make_ulid(timestamp_ms: int, randomness: int) -> str:
+    """ULID from a 48-bit Unix time (ms) and 80 bits of randomness."""
+    return ulid_string(((timestamp_ms & (2**48 - 1)) << 80) | (randomness & (2**80 - 1)))
+
+
+# ----------------------------------------------------------------------------- framing
+
+
+def frame_bytes(message: SapientMessage) -> bytes:
+    """Serialized ``message`` behind its 4-byte little-endian length."""
+    payload = message.SerializeToString()
+    return len(payload).to_bytes(HEADER_BYTES, "little") + payload
+
+
+def read_messages(stream: BinaryIO) -> Iterator[SapientMessage]:
+    """Framed ``SapientMessage`` values from a binary stream until its end.
+
+    Raises ``InputError`` on a truncated frame (a writer stopped mid-message)."""
+    while True:
+        header = stream.read(HEADER_BYTES)
+        if not header:
+            return
+        if len(header) < HEADER_BYTES:
+            raise InputError("SAPIENT stream: truncated length header")
+        size = int.from_bytes(header, "little")
+        payload = stream.read(size)
+        if len(payload) < size:
+            raise InputError(f"SAPIENT stream: frame of {size} bytes truncated at {len(payload)}")
+        message = SapientMessage()
+        message.ParseFromString(payload)
+        yield message
+
+
+# ----------------------------------------------------------------------------- encoder
+
+
+class SapientEncoder:
+    """Builds one ``SapientMessage``/``DetectionReport`` per track of a frame.
+
+    Parameters
+    ----------
+    origin : geodetic position of the world origin.
+    node_id : this sensor node's UUID (text); a fresh random UUID when omitted.
+    prediction_s : how far ahead ``prediction_location`` is (s), with the filter's CV model.
+    accel_std_mps2 : the tracker's process noise, for the predicted location's errors.
+    epoch_utc_ns : UTC time (ns since the Unix epoch) of frame time 0; when omitted it is fixed
+        at the first frame so that frame's messages carry the current time.
+    rng : source of the random parts of the ULIDs (object and report ids).
+
+    ``object_id`` is a ULID fixed per track id for the encoder's life: its time part is the
+    encoder's creation time (or ``epoch_utc_ns``), its random part 48 random bits per run followed by the 32-bit track id.
+    """
+
+    def __init__(self, *, origin: GeodeticOrigin, node_id: str | None = None, prediction_s: float = 1.0,
+                 accel_std_mps2: float = 3.0, epoch_utc_ns: int | None = None,
+                 rng: np.random.Generator | None = None) -> None:
+        if not (math.isfinite(prediction_s) and prediction_s > 0):
+            raise InputError(f"SAPIENT prediction_s: must be finite and > 0, got {prediction_s}")
+        self.origin = origin
+        self.node_id = str(uuid.UUID(node_id)) if node_id is not None else str(uuid.UUID(int=_bits(rng, 128), version=4))
+        self.prediction_s = float(prediction_s)
+        self.accel_std_mps2 = float(accel_std_mps2)
+        self.epoch_utc_ns = epoch_utc_ns
+        rng = rng if rng is not None else np.random.default_rng()
+        self._object_salt = _bits(rng, 48)
+        self._report_salt = _bits(rng, 48)
+        self._reports = 0
+        self._object_ids: dict[int, str] = {}
+        self._id_time_ms = (epoch_utc_ns if epoch_utc_ns is not None else time.time_ns()) // 1_000_000
+        self._m_lat, self._m_lon = metres_per_degree(origin)
+
+    def object_id(self, track_id: int) -> str:
+        """The stable ULID of track ``track_id``."""
+        text = self._object_ids.get(track_id)
+        if text is None:
+            text = make_ulid(self._id_time_ms, (self._object_salt << 32) | (int(track_id) & 0xFFFFFFFF))
+            self._object_ids[int(track_id)] = text
+        return text
+
+    def encode(self, result: FrameResult, rows: np.ndarray, *, quality: np.ndarray | None = None,
+               threat_score: np.ndarray | None = None) -> list[SapientMessage]:
+        """Messages for ``result``'s tracks at indices ``rows`` (K,), with optional per-row
+        ``quality`` (K,) in [0, 1] (sent as ``detection_confidence``) and ``threat_score`` (K,)."""
+        return list(self._messages(result, rows, quality, threat_score))
+
+    def encode_framed(self, result: FrameResult, rows: np.ndarray, *, quality: np.ndarray | None = None,
+                      threat_score: np.ndarray | None = None) -> bytes:
+        """Same as :meth:`encode`, serialized and framed (``frame_bytes``) back to back; each
+        message is dropped as soon as it is serialized, which keeps big frames fast."""
+        return b"".join(frame_bytes(m) for m in self._messages(result, rows, quality, threat_score))
+
+    def _messages(self, result: FrameResult, rows: np.ndarray, quality: np.ndarray | None,
+                  threat_score: np.ndarray | None) -> Iterator[SapientMessage]:
+        if self.epoch_utc_ns is None:
+            self.epoch_utc_ns = time.time_ns() - int(round(result.time_s * 1e9))
+        stamp_ns = self.epoch_utc_ns + int(round(result.time_s * 1e9))
+        rows = np.asarray(rows, dtype=np.int64)
+        states, covs = result.states[rows], result.covariances[rows]
+        F = cv_transition(self.prediction_s)
+        pred_covs = F @ covs @ F.T + cv_process_noise(self.prediction_s, self.accel_std_mps2)  # P = FPF' + Q
+        sigma = np.sqrt(np.diagonal(covs, axis1=1, axis2=2))
+        here = self._location_columns(states[:, :3], sigma[:, :3]).tolist()
+        ahead = self._location_columns(states[:, :3] + self.prediction_s * states[:, 3:],
+                                       np.sqrt(np.diagonal(pred_covs, axis1=1, axis2=2))[:, :3]).tolist()
+        velocity = np.concatenate([states[:, 3:], sigma[:, 3:]], axis=1).tolist()
+        ids = result.track_ids[rows].tolist()
+        status = result.status[rows].tolist()
+        q = quality.tolist() if quality is not None else None
+        score = threat_score.tolist() if threat_score is not None else None
+        std_text = [",".join(f"{v:.4f}" for v in row) for row in sigma[:, :3].tolist()]
+        ahead_ns = stamp_ns + int(round(self.prediction_s * 1e9))
+        for k, tid in enumerate(ids):
+            msg = SapientMessage(node_id=self.node_id)
+            msg.timestamp.FromNanoseconds(stamp_ns)
+            report = msg.detection_report
+            self._fill_report(report, tid, status[k], stamp_ns)
+            _fill_location(report.location, here[k])
+            _fill_velocity(report.enu_velocity, velocity[k])
+            _fill_location(report.prediction_location.location, ahead[k])
+            report.prediction_location.predicted_timestamp.FromNanoseconds(ahead_ns)
+            if q is not None:
+                report.detection_confidence = q[k]
+            if score is not None:
+                report.track_info.add(type="threat_score", value=f"{score[k]:.4f}")
+            report.track_info.add(type="position_std_enu_m", value=std_text[k])
+            yield msg
+
+    def _location_columns(self, points_m: np.ndarray, sigma_m: np.ndarray) -> np.ndarray:
+        """(K, 6) ``[lon_deg, lat_deg, alt_m, lon_err_deg, lat_err_deg, alt_err_m]``."""
+        geo = enu_to_geodetic(points_m, self.origin)
+        return np.column_stack([geo[:, 1], geo[:, 0], geo[:, 2], sigma_m[:, 0] / self._m_lon,
+                                sigma_m[:, 1] / self._m_lat, sigma_m[:, 2]])
+
+    def _fill_report(self, report: DetectionReport, track_id: int, status: int, stamp_ns: int) -> None:
+        self._reports += 1
+        report.report_id = make_ulid(stamp_ns // 1_000_000, (self._report_salt << 32) | (self._reports & 0xFFFFFFFF))
+        report.object_id = self.object_id(track_id)
+        if status == TrackStatus.COASTING:
+            report.state = "coasting"
+        elif status == TrackStatus.TENTATIVE:
+            report.state = "tentative"
+        report.classification.add(type=CLASSIFICATION)
+        report.track_info.add(type="track_id", value=str(track_id))
+
+
+def _fill_location(loc, values: list[float]) -> None:
+    loc.x, loc.y, loc.z, loc.x_error, loc.y_error, loc.z_error = values
+    loc.coordinate_system = location_pb2.LOCATION_COORDINATE_SYSTEM_LAT_LNG_DEG_M
+    loc.datum = location_pb2.LOCATION_DATUM_WGS84_E
+
+
+def _fill_velocity(vel: velocity_pb2.ENUVelocity, values: list[float]) -> None:
+    vel.east_rate, vel.north_rate, vel.up_rate, vel.east_rate_error, vel.north_rate_error, vel.up_rate_error = values
+
+
+def _bits(rng: np.random.Generator | None, n: int) -> int:
+    rng = rng if rng is not None else np.random.default_rng()
+    words = rng.integers(0, 2**32, size=(n + 31) // 32, dtype=np.uint64).tolist()
+    value = 0
+    for w in words:
+        value = (value << 32) | int(w)
+    return value & ((1 << n) - 1)

@@ -1,0 +1,468 @@
+"""The live track stream: one message per frame, and the sinks that send it.
+
+A message (``swarmtrack/schema/track_message.schema.json``, docs/stream.md) holds the frame's time
+and number, every reported track (id, status, position, velocity, position covariance, age,
+time since update, cameras, quality, threat figures when assets are given) and the alerts.
+``MessageBuilder`` turns a ``FrameResult`` into a ``StreamFrame``; the sinks (JSON lines to a
+file or stdout, UDP datagrams, SAPIENT detection reports) observe the pipeline as
+``FrameSink``\\ s. ``track_stream`` is the same in Python: ``for f in track_stream(...)``.
+
+A consumer that goes away (closed pipe, refused UDP port, a write error) disables its sink
+with one line on stderr; tracking and the other outputs go on. Files are flushed every frame.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import socket
+import sys
+import uuid
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+import numpy as np
+from scipy.stats import chi2
+
+from geometry.errors import InputError
+from geometry.rig import Rig
+from swarmtrack import threat
+from tracker.config import TrackerConfig
+from tracker.multi_tracker import MultiDroneTracker
+from tracker.types import STATUS_NAMES, FrameDetections, FrameResult, TrackStatus
+
+SCHEMA_VERSION = "1.0"
+SCHEMA_PATH = Path(__file__).with_name("schema") / "track_message.schema.json"
+MAX_DATAGRAM_BYTES = 60_000
+
+try:  # orjson (optional) encodes a 1000-track frame ~10x faster than json; the output is the same JSON
+    import orjson as _orjson
+except ImportError:  # pragma: no cover - depends on the environment
+    _orjson = None
+
+
+def dumps(obj: object) -> bytes:
+    """Compact UTF-8 JSON of ``obj`` (plain dicts, lists, str, int, finite float, None)."""
+    if _orjson is not None:
+        return _orjson.dumps(obj)
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+_CONSISTENCY_QUANTILE = 0.99
+
+
+@dataclass(frozen=True)
+class StreamFrame:
+    """One frame of the stream.
+
+    Attributes
+    ----------
+    frame, time_s : the frame number and its time (s).
+    tracks : per reported track, the message's track objects (plain dicts, JSON-ready).
+    alerts : the frame's zone alerts (dicts; empty without assets).
+    result : the tracker's ``FrameResult``.
+    rows : (K,) indices into ``result``'s arrays of the tracks in ``tracks``, same order.
+    quality : (K,) the tracks' quality figures.
+    assessment : the threat figures of those K tracks, or None without assets.
+    """
+
+    frame: int
+    time_s: float
+    tracks: list[dict]
+    alerts: list[dict]
+    result: FrameResult
+    rows: np.ndarray
+    quality: np.ndarray
+    assessment: threat.ThreatAssessment | None = None
+
+    def message(self) -> dict:
+        """The frame as a schema message (a dict ready for ``json.dumps``)."""
+        return {"schema_version": SCHEMA_VERSION, "frame": self.frame, "time_s": self.time_s,
+                "tracks": self.tracks, "alerts": self.alerts}
+
+
+def track_quality(result: FrameResult, rows: np.ndarray, *, max_coast_secs: float) -> np.ndarray:
+    """Quality figure in [0, 1] of tracks ``rows``: freshness × consistency.
+
+    freshness ``= max(0, 1 − time_since_update_s / max_coast_secs)`` (1 just updated, 0 when
+    about to be retired); consistency ``= 1`` when the frame's NIS is within its 99 %
+    chi-square quantile (or there was no update), else ``quantile / NIS``.
+    """
+    fresh = np.clip(1.0 - result.time_since_update_s[rows] / max_coast_secs, 0.0, 1.0)
+    dof = result.nis_dof[rows].astype(int)
+    nis = result.nis[rows]
+    limit = np.array([_nis_limit(d) for d in dof.tolist()]) if dof.size else np.zeros(0)
+    bad = (dof > 0) & np.isfinite(nis) & (nis > limit)
+    consistency = np.where(bad, limit / np.where(bad, nis, 1.0), 1.0)
+    return fresh * consistency
+
+
+_NIS_LIMITS: dict[int, float] = {}
+
+
+def _nis_limit(dof: int) -> float:
+    if dof not in _NIS_LIMITS:
+        _NIS_LIMITS[dof] = float(chi2.ppf(_CONSISTENCY_QUANTILE, dof)) if dof > 0 else np.inf
+    return _NIS_LIMITS[dof]
+
+
+class MessageBuilder:
+    """Turns tracker results into ``StreamFrame``\\ s (stateful only for "entered" alerts).
+
+    Sinks of one run share a builder: ``build`` returns the cached frame when called again
+    with the same ``FrameResult`` object, so each frame is assessed once.
+    """
+
+    def __init__(self, rig: Rig, *, config: TrackerConfig, assets: threat.Assets | None = None,
+                 include_tentative: bool = False) -> None:
+        self.rig_names = tuple(rig.names)
+        self.config = config
+        self.assets = assets if assets is not None and assets.zones else None
+        self.include_tentative = include_tentative
+        self._inside: frozenset[tuple[int, str]] = frozenset()
+        self._last: tuple[FrameResult, StreamFrame] | None = None
+        self._cameras: dict[int, list[str]] = {}
+
+    def build(self, result: FrameResult) -> StreamFrame:
+        if self._last is not None and self._last[0] is result:
+            return self._last[1]
+        keep = np.ones(result.track_ids.shape, bool) if self.include_tentative else result.reported()
+        rows = np.flatnonzero(keep)
+        quality = track_quality(result, rows, max_coast_secs=self.config.max_coast_secs)
+        tracks = self._track_dicts(result, rows, quality)
+        alerts: list[dict] = []
+        assessment = None
+        if self.assets is not None:
+            assessment = threat.assess(result.states[rows], result.covariances[rows], self.assets,
+                                       accel_std_mps2=self.config.accel_std_mps2)
+            _attach_threat(tracks, assessment)
+            alerts, self._inside = threat.zone_alerts(result.track_ids[rows], assessment, previously_inside=self._inside)
+        frame = StreamFrame(int(result.frame), float(result.time_s), tracks, alerts, result, rows, quality, assessment)
+        self._last = (result, frame)
+        return frame
+
+    def _track_dicts(self, result: FrameResult, rows: np.ndarray, quality: np.ndarray) -> list[dict]:
+        ids = result.track_ids[rows].tolist()
+        status = result.status[rows].tolist()
+        pos = result.states[rows, :3].tolist()
+        vel = result.states[rows, 3:].tolist()
+        cov = result.covariances[rows, :3, :3].tolist()
+        age = result.age_s[rows].tolist()
+        since = result.time_since_update_s[rows].tolist()
+        masks = result.camera_masks[rows].tolist()
+        q = quality.tolist()
+        return [{"id": ids[k], "status": STATUS_NAMES[TrackStatus(status[k])], "position_m": pos[k],
+                 "velocity_mps": vel[k], "position_cov_m2": cov[k], "age_s": age[k],
+                 "time_since_update_s": since[k], "cameras": self._camera_names(masks[k]), "quality": q[k]}
+                for k in range(len(ids))]
+
+    def _camera_names(self, mask: int) -> list[str]:
+        if mask not in self._cameras:
+            self._cameras[mask] = [n for b, n in enumerate(self.rig_names) if mask >> b & 1]
+        return list(self._cameras[mask])
+
+
+def _attach_threat(tracks: list[dict], a: threat.ThreatAssessment) -> None:
+    per_zone = []
+    for z, kind in enumerate(a.zone_kinds):
+        entry = [t if t != np.inf else None for t in a.entry_time_s[:, z].tolist()]
+        if kind == "sphere":
+            per_zone.append([{"time_to_entry_s": e, "cpa_m": c, "tcpa_s": t, "cpa_sigma_m": s} for e, c, t, s in
+                             zip(entry, a.cpa_m[:, z].tolist(), a.tcpa_s[:, z].tolist(), a.cpa_sigma_m[:, z].tolist())])
+        else:
+            per_zone.append([{"time_to_entry_s": e} for e in entry])
+    names = a.zone_names
+    for track, score, items in zip(tracks, a.score.tolist(), zip(*per_zone)):
+        track["threat"] = {"score": score, "zones": dict(zip(names, items))}
+
+
+def track_stream(rig: Rig, frames: Iterable[FrameDetections], *, config: TrackerConfig,
+                 assets: threat.Assets | None = None, include_tentative: bool = False) -> Iterator[StreamFrame]:
+    """Track ``frames`` live and yield one ``StreamFrame`` per frame.
+
+    >>> for frame in track_stream(rig, frames, config=TrackerConfig()):  # doctest: +SKIP
+    ...     consume(frame.tracks, frame.alerts)
+    """
+    tracker = MultiDroneTracker(rig, config)
+    builder = MessageBuilder(rig, config=config, assets=assets, include_tentative=include_tentative)
+    for frame in frames:
+        yield builder.build(tracker.step(frame))
+
+
+def encode_json(frame: StreamFrame) -> bytes:
+    """One compact JSON line (UTF-8, ending in a newline) for ``frame``."""
+    return dumps(frame.message()) + b"\n"
+
+
+def encode_datagrams(frame: StreamFrame, *, max_bytes: int = MAX_DATAGRAM_BYTES) -> list[bytes]:
+    """``frame`` as UDP payloads of at most ``max_bytes`` each (one, unless the frame is big).
+
+    Every payload is a complete message with ``part`` and ``parts`` added; tracks and alerts
+    are spread over the parts in order, and the union of the parts is the frame. A single
+    track or alert larger than ``max_bytes`` still goes in a part of its own.
+    """
+    head = dumps({"schema_version": SCHEMA_VERSION, "frame": frame.frame, "time_s": frame.time_s})[:-1]
+    items = [("t", dumps(t)) for t in frame.tracks] + [("a", dumps(a)) for a in frame.alerts]
+    overhead = len(head) + 64
+    groups: list[list[tuple[str, bytes]]] = [[]]
+    size = overhead
+    for item in items:
+        if groups[-1] and size + len(item[1]) + 1 > max_bytes:
+            groups.append([])
+            size = overhead
+        groups[-1].append(item)
+        size += len(item[1]) + 1
+    n = len(groups)
+    out = []
+    for i, g in enumerate(groups):
+        tracks = b",".join(s for kind, s in g if kind == "t")
+        alerts = b",".join(s for kind, s in g if kind == "a")
+        out.append(b"%s,\"part\":%d,\"parts\":%d,\"tracks\":[%s],\"alerts\":[%s]}" % (head, i, n, tracks, alerts))
+    return out
+
+
+# ----------------------------------------------------------------------------- sinks
+
+
+class StreamSink:
+    """Base of the stream sinks: builds (via the shared builder), sends, survives its consumer.
+
+    Subclasses implement ``_send(frame)`` and ``_close()``. Any ``OSError`` while sending
+    (``BrokenPipeError``, ``ConnectionRefusedError``, a full disk) disables the sink with one
+    line on stderr; later frames are dropped for this sink only.
+    """
+
+    def __init__(self, spec: str, builder: MessageBuilder) -> None:
+        self.spec = spec
+        self.builder = builder
+        self.enabled = True
+        self.frames_sent = 0
+
+    def log_frame(self, detections: FrameDetections | None, result: FrameResult) -> None:
+        if not self.enabled:
+            return
+        frame = self.builder.build(result)
+        try:
+            self._send(frame)
+        except OSError as err:
+            self._disable(err)
+            return
+        self.frames_sent += 1
+
+    def close(self) -> None:
+        try:
+            self._close()
+        except OSError as err:
+            if self.enabled:
+                self._disable(err)
+
+    def _disable(self, err: OSError) -> None:
+        self.enabled = False
+        reason = {BrokenPipeError: "the reader closed the pipe", ConnectionRefusedError: "nobody is listening"}.get(
+            type(err), err.strerror or str(err))
+        sys.stderr.write(f"swarmtrack: warning: stream {self.spec}: {reason} ({type(err).__name__}); "
+                         f"this stream is off after {self.frames_sent} frames, tracking goes on\n")
+        sys.stderr.flush()
+        self._after_disable()
+
+    def _send(self, frame: StreamFrame) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _close(self) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _after_disable(self) -> None:
+        pass
+
+
+class _ByteOutput:
+    """A binary destination: a file (owned, closed at the end) or stdout (borrowed)."""
+
+    def __init__(self, spec: str, target: str) -> None:
+        self.is_stdout = target == "-"
+        if self.is_stdout:
+            self.stream: IO[bytes] = getattr(sys.stdout, "buffer", None) or sys.stdout  # type: ignore[assignment]
+        else:
+            try:
+                self.stream = open(target, "wb")
+            except OSError as err:
+                raise InputError(f"{spec}: cannot open {target}: {err.strerror or err}") from None
+
+    def write(self, data: bytes) -> None:
+        self.stream.write(data.decode() if isinstance(self.stream, io.TextIOBase) else data)
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.is_stdout:
+            self.stream.flush()
+        else:
+            self.stream.close()
+
+    def detach_stdout(self) -> None:
+        """After a broken pipe, point fd 1 at /dev/null so the interpreter's exit flush (and the
+        CLI's summary line) do not raise again."""
+        if not self.is_stdout:
+            return
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+        except (OSError, ValueError, AttributeError):
+            pass
+
+
+class JsonlSink(StreamSink):
+    """``jsonl:PATH`` or ``jsonl:-``: one JSON line per frame, flushed at once."""
+
+    def __init__(self, spec: str, builder: MessageBuilder, target: str) -> None:
+        super().__init__(spec, builder)
+        self.out = _ByteOutput(spec, target)
+
+    def _send(self, frame: StreamFrame) -> None:
+        self.out.write(encode_json(frame))
+
+    def _close(self) -> None:
+        self.out.close()
+
+    def _after_disable(self) -> None:
+        self.out.detach_stdout()
+
+
+class UdpSink(StreamSink):
+    """``udp:HOST:PORT``: the message as UDP datagram(s) (``encode_datagrams``).
+
+    The socket is connected so that the kernel reports an unreachable port
+    (``ConnectionRefusedError`` on a later send) instead of dropping datagrams silently. A full
+    send buffer drops the frame for this sink without disabling it.
+    """
+
+    def __init__(self, spec: str, builder: MessageBuilder, host: str, port: int, *,
+                 max_bytes: int = MAX_DATAGRAM_BYTES) -> None:
+        super().__init__(spec, builder)
+        try:
+            family, kind, proto, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)[0]
+            self.sock = socket.socket(family, kind, proto)
+            self.sock.connect(addr)
+        except OSError as err:
+            raise InputError(f"{spec}: cannot reach {host}:{port}: {err.strerror or err}") from None
+        self.sock.setblocking(False)
+        self.max_bytes = max_bytes
+        self.frames_dropped = 0
+
+    def _send(self, frame: StreamFrame) -> None:
+        for payload in encode_datagrams(frame, max_bytes=self.max_bytes):
+            try:
+                self.sock.send(payload)
+            except BlockingIOError:
+                self.frames_dropped += 1
+                return
+
+    def _close(self) -> None:
+        self.sock.close()
+
+
+class SapientSink(StreamSink):
+    """``sapient:PATH`` (or ``sapient:-``): length-prefixed SAPIENT DetectionReports, one per
+    reported track per frame (see ``swarmtrack.sapient``)."""
+
+    def __init__(self, spec: str, builder: MessageBuilder, target: str, encoder) -> None:
+        super().__init__(spec, builder)
+        self.encoder = encoder
+        self.out = _ByteOutput(spec, target)
+
+    def _send(self, frame: StreamFrame) -> None:
+        score = frame.assessment.score if frame.assessment is not None else None
+        self.out.write(self.encoder.encode_framed(frame.result, frame.rows, quality=frame.quality, threat_score=score))
+
+    def _close(self) -> None:
+        self.out.close()
+
+    def _after_disable(self) -> None:
+        self.out.detach_stdout()
+
+
+# ----------------------------------------------------------------------------- specs
+
+
+STREAM_FORMS = "jsonl:PATH, jsonl:-, udp:HOST:PORT, sapient:PATH"
+
+
+def parse_stream_spec(spec: str) -> tuple[str, str, int | None]:
+    """``"udp:127.0.0.1:5005"`` -> ``("udp", "127.0.0.1", 5005)``; ``"jsonl:-"`` -> ``("jsonl", "-", None)``.
+
+    Raises ``InputError`` naming the spec for an unknown kind, an empty target or a bad port.
+    """
+    kind, sep, target = spec.partition(":")
+    if not sep or kind not in ("jsonl", "udp", "sapient") or not target:
+        raise InputError(f"--stream {spec!r}: expected one of {STREAM_FORMS}")
+    if kind != "udp":
+        return kind, target, None
+    host, sep, port_text = target.rpartition(":")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    try:
+        port = int(port_text)
+    except ValueError:
+        port = -1
+    if not sep or not host or not 1 <= port <= 65535:
+        raise InputError(f"--stream {spec!r}: expected udp:HOST:PORT with a port in 1..65535")
+    return kind, host, port
+
+
+def open_stream_sinks(specs: Sequence[str], rig: Rig, *, config: TrackerConfig, assets_path: str | Path | None = None,
+                      origin: str | None = None, node_id: str | None = None,
+                      prediction_s: float = 1.0) -> list[StreamSink]:
+    """Open one sink per ``--stream`` spec, all sharing one ``MessageBuilder``.
+
+    Parameters
+    ----------
+    specs : ``jsonl:PATH``, ``jsonl:-`` (stdout), ``udp:HOST:PORT``, ``sapient:PATH``.
+    assets_path : ``assets.json``; adds threat figures and alerts to every stream.
+    origin : ``"LAT,LON[,ALT]"`` of the world origin; required by ``sapient:`` streams.
+    node_id : the SAPIENT node UUID (random per run when omitted).
+    prediction_s : look-ahead of SAPIENT's predicted location (s).
+
+    Raises
+    ------
+    InputError
+        One line naming the spec, the assets file and field, or the origin. Sinks opened
+        before the failing one are closed again.
+    """
+    parsed = [parse_stream_spec(s) for s in specs]
+    if sum(1 for _, target, _ in parsed if target == "-") > 1:
+        raise InputError("--stream: only one stream can write to stdout ('-')")
+    assets = threat.load_assets(assets_path) if assets_path is not None else None
+    if node_id is not None:
+        try:
+            node_id = str(uuid.UUID(node_id))
+        except ValueError:
+            raise InputError(f"--node-id: must be a UUID, got {node_id!r}") from None
+    geo = None
+    if any(kind == "sapient" for kind, _, _ in parsed):
+        if origin is None:
+            raise InputError("--stream sapient:...: SAPIENT locations are geodetic; give --origin LAT,LON[,ALT] of the world origin")
+        from swarmtrack.sapient import parse_origin
+
+        geo = parse_origin(origin)
+    builder = MessageBuilder(rig, config=config, assets=assets)
+    sinks: list[StreamSink] = []
+    try:
+        for spec, (kind, target, port) in zip(specs, parsed):
+            sinks.append(_open_one(spec, kind, target, port, builder, geo, config, node_id, prediction_s))
+    except InputError:
+        for s in sinks:
+            s.close()
+        raise
+    return sinks
+
+
+def _open_one(spec, kind, target, port, builder, geo, config, node_id, prediction_s) -> StreamSink:
+    if kind == "jsonl":
+        return JsonlSink(spec, builder, target)
+    if kind == "udp":
+        return UdpSink(spec, builder, target, port)
+    from swarmtrack.sapient import SapientEncoder
+
+    encoder = SapientEncoder(origin=geo, node_id=node_id, prediction_s=prediction_s,
+                             accel_std_mps2=config.accel_std_mps2)
+    return SapientSink(spec, builder, target, encoder)

@@ -1,0 +1,227 @@
+"""Tests for swarmtrack.report: every per-track and swarm figure against a constructed flight.
+
+The flights are analytic: a climbing helix (constant speed, known chord lengths, known
+acceleration of the differenced velocity, known altitude range, a known span inside an
+asset's sphere) and a straight pass across both cameras' fields of view (known entry and
+exit times from the pinhole model). The expected values are computed here from those
+formulas, not by the code under test.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from geometry.builders import parallel_stereo_rig
+from geometry.errors import InputError
+from swarmtrack.report import Asset, assets_from_list, cramer_rao_range_std_m, load_assets, track_table, write_report
+
+FPS = 30.0
+DT = 1.0 / FPS
+FOCAL_PX, WIDTH, HEIGHT, BASELINE_M = 800.0, 1280, 720, 1.0
+RIG = parallel_stereo_rig(baseline_m=BASELINE_M, focal_px=FOCAL_PX, width=WIDTH, height=HEIGHT)  # looks along +y
+
+# helix: centre (0, 20, z0), radius RHO, rate OMEGA, climb CLIMB; frames 0..299
+RHO, OMEGA, CLIMB, Z0 = 3.0, 0.8, 0.5, 1.0
+HELIX_FRAMES = np.arange(300)
+# straight pass at y = 10, z = 0 from x = -20 to x = +20 at 4 m/s; frames 60..359
+PASS_FRAMES = np.arange(60, 361)
+PASS_Y, PASS_SPEED, PASS_X0 = 10.0, 4.0, -20.0
+ASSET = Asset("tower", (0.0, 20.0, Z0), 3.5)
+
+
+def helix(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    t = frames * DT
+    p = np.column_stack([RHO * np.cos(OMEGA * t), 20 + RHO * np.sin(OMEGA * t), Z0 + CLIMB * t])
+    v = np.column_stack([-RHO * OMEGA * np.sin(OMEGA * t), RHO * OMEGA * np.cos(OMEGA * t), np.full(t.size, CLIMB)])
+    return t, p, v
+
+
+def straight_pass(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    t = frames * DT
+    x = PASS_X0 + PASS_SPEED * (t - t[0])
+    return t, np.column_stack([x, np.full(t.size, PASS_Y), np.zeros(t.size)]), np.tile([PASS_SPEED, 0, 0], (t.size, 1))
+
+
+def flight() -> dict[str, np.ndarray]:
+    """tracks.csv-like columns: helix (id 3, every 4th row coasting), pass (id 8), one lone row (id 11)."""
+    th, ph, vh = helix(HELIX_FRAMES)
+    tp, pp, vp = straight_pass(PASS_FRAMES)
+    frame = np.concatenate([HELIX_FRAMES, PASS_FRAMES, [100]])
+    status = np.concatenate([np.where(HELIX_FRAMES % 4 == 0, "coasting", "confirmed"),
+                             np.full(PASS_FRAMES.size, "confirmed"), ["coasting"]])
+    cols = {
+        "frame": frame, "time_s": frame * DT,
+        "track_id": np.concatenate([np.full(HELIX_FRAMES.size, 3), np.full(PASS_FRAMES.size, 8), [11]]),
+        "position": np.concatenate([ph, pp, [[1.0, 30.0, -2.0]]]),
+        "velocity": np.concatenate([vh, vp, [[0.0, 0.0, 0.0]]]), "status": status,
+    }
+    order = np.lexsort((cols["track_id"], cols["frame"]))  # as read_tracks returns them
+    return {k: v[order] for k, v in cols.items()}
+
+
+@pytest.fixture(scope="module")
+def table() -> dict[int, dict]:
+    return {row["track_id"]: row for row in track_table(flight(), RIG, assets=[ASSET])}
+
+
+def test_helix_lifetime_path_speed_acceleration_altitude(table) -> None:
+    h = table[3]
+    n = HELIX_FRAMES.size
+    assert h["rows"] == n
+    assert h["first_time_s"] == pytest.approx(0.0) and h["last_time_s"] == pytest.approx((n - 1) * DT)
+    assert h["duration_s"] == pytest.approx((n - 1) * DT)
+    chord = math.hypot(2 * RHO * math.sin(OMEGA * DT / 2), CLIMB * DT)
+    assert h["path_length_m"] == pytest.approx((n - 1) * chord, rel=1e-12)
+    speed = math.hypot(RHO * OMEGA, CLIMB)
+    assert h["mean_speed_mps"] == pytest.approx(speed, rel=1e-12)
+    assert h["max_speed_mps"] == pytest.approx(speed, rel=1e-12)
+    # |v(t+dt) - v(t)| / dt for a uniform circle: 2 ρ ω sin(ω dt / 2) / dt (the climb is constant)
+    assert h["max_accel_mps2"] == pytest.approx(2 * RHO * OMEGA * math.sin(OMEGA * DT / 2) / DT, rel=1e-9)
+    assert h["min_altitude_m"] == pytest.approx(Z0) and h["max_altitude_m"] == pytest.approx(Z0 + CLIMB * (n - 1) * DT)
+    assert h["coasted_share"] == pytest.approx(np.mean(HELIX_FRAMES % 4 == 0))
+
+
+def test_ranges_to_the_rig_and_an_asset(table) -> None:
+    h = table[3]
+    _, p, _ = helix(HELIX_FRAMES)
+    centre = np.array([BASELINE_M / 2, 0.0, 0.0])  # mean of the two camera centres
+    assert h["min_range_rig_m"] == pytest.approx(min(math.dist(q, centre) for q in p), rel=1e-12)
+    # distance to the helix axis point at z0 is sqrt(ρ² + (climb t)²): minimum ρ at t = 0
+    assert h["min_range_tower_m"] == pytest.approx(RHO)
+    assert h["min_clearance_tower_m"] == pytest.approx(RHO - ASSET.radius_m)
+    inside_s = math.sqrt(ASSET.radius_m**2 - RHO**2) / CLIMB
+    assert h["time_inside_tower_s"] == pytest.approx(inside_s, abs=DT / 2 + 1e-9)
+    p_pass = straight_pass(PASS_FRAMES)[1]
+    assert table[8]["min_range_tower_m"] == pytest.approx(min(math.dist(q, ASSET.position_m) for q in p_pass))
+
+
+def test_time_in_view_of_each_camera(table) -> None:
+    s = table[8]
+    duration = (PASS_FRAMES.size - 1) * DT
+    assert s["duration_s"] == pytest.approx(duration)
+    assert s["path_length_m"] == pytest.approx(PASS_SPEED * duration, rel=1e-12)
+    assert s["max_accel_mps2"] == pytest.approx(0.0, abs=1e-12)
+    for cam in RIG.cameras:
+        cx = cam.K[0, 2]
+        cam_x = cam.center_world[0]
+        # u = f (x - cam_x) / y + cx must lie in [0, width]
+        lo, hi = cam_x - cx * PASS_Y / FOCAL_PX, cam_x + (WIDTH - cx) * PASS_Y / FOCAL_PX
+        x_end = PASS_X0 + PASS_SPEED * duration
+        expected = (min(hi, x_end) - max(lo, PASS_X0)) / PASS_SPEED
+        assert s[f"time_in_view_{cam.name}_s"] == pytest.approx(expected, abs=DT)
+    # the helix at y in [17, 23], |x| <= 3 is in view of both cameras all the time
+    for cam in RIG.cameras:
+        assert table[3][f"time_in_view_{cam.name}_s"] == pytest.approx(table[3]["duration_s"])
+
+
+def test_single_row_track(table) -> None:
+    lone = table[11]
+    assert lone["rows"] == 1 and lone["duration_s"] == 0.0 and lone["path_length_m"] == 0.0
+    assert math.isnan(lone["max_accel_mps2"]) and lone["coasted_share"] == 1.0
+    assert lone["min_altitude_m"] == lone["max_altitude_m"] == -2.0
+
+
+def test_report_files_swarm_summary_and_truth(tmp_path) -> None:
+    tracks = flight()
+    truth = {"frame": tracks["frame"], "time_s": tracks["time_s"], "drone_id": tracks["track_id"] + 100,
+             "position": tracks["position"], "velocity": tracks["velocity"]}
+    shifted = dict(tracks, position=tracks["position"] + [0.0, 0.0, 0.1])
+    rep = write_report(shifted, RIG, tmp_path / "report", truth=truth, assets=[ASSET], pixel_sigma_px=0.5)
+    out = tmp_path / "report"
+    # swarm summary from the frame sets
+    per_frame = {}
+    for f in tracks["frame"]:
+        per_frame[int(f)] = per_frame.get(int(f), 0) + 1
+    assert rep["swarm"]["tracks"] == 3 and rep["swarm"]["rows"] == tracks["frame"].size
+    assert rep["swarm"]["max_simultaneous"] == max(per_frame.values()) == 3
+    assert rep["swarm"]["max_simultaneous_time_s"] == pytest.approx(100 * DT)
+    assert rep["swarm"]["mean_simultaneous"] == pytest.approx(np.mean(list(per_frame.values())))
+    with open(out / "swarm_count.csv") as fh:
+        counted = {int(r["frame"]): int(r["tracks"]) for r in csv.DictReader(fh)}
+    assert counted == per_frame
+    # evaluation: every match is off by 0.1 m
+    ev = rep["evaluation"]
+    assert ev["num_matches"] == tracks["frame"].size and ev["position_rmse_m"] == pytest.approx(0.1)
+    origin = np.array([BASELINE_M / 2, 0.0, 0.0])
+    r_truth = np.linalg.norm(tracks["position"] - origin, axis=1)
+    r_track = np.linalg.norm(shifted["position"] - origin, axis=1)
+    bins = rep["error_vs_range"]
+    assert sum(b["matches"] for b in bins) == r_truth.size
+    for b in bins:
+        sel = (r_truth >= b["lo_m"]) & (r_truth < b["hi_m"])
+        assert b["matches"] == sel.sum()
+        assert b["position_rmse_m"] == pytest.approx(0.1)
+        assert b["mean_range_error_m"] == pytest.approx(np.mean(np.abs(r_track[sel] - r_truth[sel])))
+        mid = 0.5 * (b["lo_m"] + b["hi_m"])
+        assert b["crb_range_std_m"] == pytest.approx(mid**2 * math.sqrt(2) * 0.5 / (FOCAL_PX * BASELINE_M))
+    # files, the page and the tables on disk
+    for name in rep["files"]:
+        assert (out / name).stat().st_size > 0, name
+    page = (out / "index.html").read_text()
+    for png in ("top_view.png", "side_view.png", "range_vs_time.png", "swarm_count.png", "error_vs_range.png"):
+        assert f"src='{png}'" in page
+    assert "http" not in page and "<script" not in page
+    with open(out / "track_summary.csv") as fh:
+        rows = {int(r["track_id"]): r for r in csv.DictReader(fh)}
+    assert float(rows[3]["path_length_m"]) == pytest.approx(rep["tracks"][0]["path_length_m"], abs=1e-6)
+    assert rows[11]["max_accel_mps2"] == ""  # NaN: an empty cell
+    saved = json.loads((out / "report.json").read_text())
+    assert saved["tracks"][2]["max_accel_mps2"] is None and saved["swarm"] == rep["swarm"]
+
+
+def test_report_without_truth_or_plots(tmp_path) -> None:
+    rep = write_report(flight(), RIG, tmp_path / "r", plots=False)
+    assert rep["evaluation"] is None and rep["error_vs_range"] is None
+    assert not list((tmp_path / "r").glob("*.png"))
+    assert "<img" not in (tmp_path / "r" / "index.html").read_text()
+    empty = {k: v[:0] for k, v in flight().items()}
+    rep = write_report(empty, RIG, tmp_path / "e", plots=False)
+    assert rep["tracks"] == [] and rep["swarm"]["max_simultaneous"] == 0
+
+
+def test_assets_file_and_errors(tmp_path) -> None:
+    path = tmp_path / "assets.json"
+    path.write_text(json.dumps([{"name": "tower", "position": [0, 20, 1], "radius_m": 3.5}, {"name": "gate", "position": [1, 2, 3]}]))
+    assets = load_assets(path)
+    assert assets == (Asset("tower", (0.0, 20.0, 1.0), 3.5), Asset("gate", (1.0, 2.0, 3.0), 0.0))
+    with pytest.raises(InputError, match=r"\[1\] \(b\): position: must be 3 finite numbers"):
+        assets_from_list([{"name": "a", "position": [0, 0, 0]}, {"name": "b", "position": [0, 0]}])
+    with pytest.raises(InputError, match=r"\[0\] \(a\): radius_m: must be a finite number >= 0"):
+        assets_from_list([{"name": "a", "position": [0, 0, 0], "radius_m": -1}])
+    with pytest.raises(InputError, match=r"\[1\]: name: must be a unique"):
+        assets_from_list([{"name": "a", "position": [0, 0, 0]}, {"name": "a", "position": [0, 0, 0]}])
+    path.write_text("[{")
+    with pytest.raises(InputError, match="assets.json:1: not JSON"):
+        load_assets(path)
+
+
+def test_cramer_rao_curve_is_quadratic_in_range() -> None:
+    z = np.array([5.0, 10.0])
+    s = cramer_rao_range_std_m(z, focal_px=1000.0, baseline_m=0.5, pixel_sigma_px=2.0)
+    np.testing.assert_allclose(s, z**2 * math.sqrt(2) * 2.0 / 500.0)
+
+
+def test_issue6_zone_format_sphere_and_polygon_prism(tmp_path) -> None:
+    path = tmp_path / "assets.json"
+    path.write_text(json.dumps({"version": 1, "zones": [
+        {"name": "tower", "kind": "sphere", "center_m": list(ASSET.position_m), "radius_m": ASSET.radius_m},
+        {"name": "box", "kind": "polygon", "vertices_m": [[-2, 8], [2, 8], [2, 12], [-2, 12]],
+         "min_alt_m": -1, "max_alt_m": 1}]}))
+    rows = {r["track_id"]: r for r in track_table(flight(), RIG, assets=load_assets(path))}
+    assert rows[3]["min_range_tower_m"] == pytest.approx(RHO)  # the sphere acts as the point asset
+    # the pass (y = 10, z = 0) crosses x in [-2, 2] at 4 m/s: 1 s inside, distance 0
+    assert rows[8]["time_inside_box_s"] == pytest.approx(4.0 / PASS_SPEED, abs=DT)
+    assert rows[8]["min_range_box_m"] == 0.0
+    # the lone point (1, 30, -2): 18 m beyond the y = 12 face, 1 m below the floor
+    assert rows[11]["min_range_box_m"] == pytest.approx(math.hypot(18.0, 1.0))
+    # the helix against the axis-aligned box formula |max(lo - p, 0, p - hi)|
+    _, p, _ = helix(HELIX_FRAMES)
+    lo, hi = np.array([-2.0, 8.0, -1.0]), np.array([2.0, 12.0, 1.0])
+    box = np.linalg.norm(np.maximum(np.maximum(lo - p, 0.0), p - hi), axis=1)
+    assert rows[3]["min_range_box_m"] == pytest.approx(box.min(), rel=1e-12)
+    assert rows[3]["time_inside_box_s"] == 0.0

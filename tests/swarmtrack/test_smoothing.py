@@ -1,0 +1,105 @@
+"""Tests for swarmtrack.smoothing: collecting the causal run, smoothing it, writing it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scenarios.catalog import build_scenario
+from scenarios.metrics import evaluate
+from swarmtrack.formats import read_tracks
+from swarmtrack.pipeline import collect_tracks, frames_from_table
+from swarmtrack.smoothing import SmoothingCollector, smoothed_tracks, write_smoothed_tracks
+from tracker.config import TrackerConfig
+from tracker.multi_tracker import MultiDroneTracker
+from tracker.smoother import rts_smooth
+from tracker.types import FrameResult, TrackStatus
+
+
+def result(frame: int, time_s: float, ids, states, P, status=None) -> FrameResult:
+    n = len(ids)
+    status = np.full(n, TrackStatus.CONFIRMED, np.int8) if status is None else np.asarray(status, np.int8)
+    z = np.zeros(n)
+    return FrameResult(frame=frame, time_s=time_s, track_ids=np.asarray(ids, np.int64), status=status,
+                       states=np.asarray(states, float), covariances=np.asarray(P, float), age_s=z,
+                       time_since_update_s=z, nis=z, nis_dof=np.zeros(n, np.int64), camera_masks=np.zeros(n, np.int64))
+
+
+@pytest.fixture(scope="module")
+def swarm_run():
+    s = build_scenario("swarm-50", seed=1, duration_s=10.0)
+    p = s.meta["params"]
+    config = TrackerConfig(pixel_sigma_px=p["pixel_sigma_px"])
+    tracker = MultiDroneTracker(s.rig, config)
+    collector = SmoothingCollector()
+    results = []
+    for frame in frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=p["fps"],
+                                   dropped=s.meta["dropped_frames"]):
+        r = tracker.step(frame)
+        collector.log_frame(frame, r)
+        results.append(r)
+    return s, config, collector, collect_tracks(results)
+
+
+def test_smoothed_swarm_is_more_accurate_than_the_causal_filter(swarm_run) -> None:
+    s, config, collector, causal = swarm_run
+    smooth = smoothed_tracks(collector, accel_std_mps2=config.accel_std_mps2)
+    centre = np.mean([c.center_world for c in s.rig.cameras], axis=0)
+    e_causal = evaluate(s.truth, causal, origin_world=centre)
+    e_smooth = evaluate(s.truth, smooth, origin_world=centre)
+    print(f"\nswarm-50 seed 1, 10 s: position RMSE causal {e_causal.position_rmse_m:.4f} m, "
+          f"smoothed {e_smooth.position_rmse_m:.4f} m")
+    assert e_smooth.position_rmse_m < 0.75 * e_causal.position_rmse_m
+    assert e_smooth.num_switches <= e_causal.num_switches
+    # the same rows, in the same order, as the causal table
+    for key in ("frame", "track_id", "status"):
+        np.testing.assert_array_equal(smooth[key], causal[key])
+    assert np.all(np.linalg.eigvalsh(smooth["covariance"]) > 0)
+
+
+def test_a_reacquired_track_is_smoothed_as_two_spans() -> None:
+    rng = np.random.default_rng(0)
+    T = 12
+    x = np.cumsum(rng.normal(0, 0.1, (T, 6)), axis=0)
+    A = rng.normal(0, 0.1, (T, 6, 6))
+    P = A @ np.swapaxes(A, 1, 2) + 0.01 * np.eye(6)
+    times = np.arange(T) / 30.0
+    collector = SmoothingCollector()
+    present = [k for k in range(T) if not 5 <= k < 8]  # track 4 unreported in frames 5-7
+    for k in range(T):
+        if k in present:
+            collector.add(result(k, times[k], [4, 9], [x[k], x[k] + 1], [P[k], P[k]],
+                                 status=[TrackStatus.CONFIRMED, TrackStatus.COASTING]))
+        else:
+            collector.add(result(k, times[k], [9], [x[k] + 1], [P[k]]))
+    out = smoothed_tracks(collector, accel_std_mps2=2.0)
+    four = out["track_id"] == 4
+    first, second = np.array(present[:5]), np.array(present[5:])
+    xa, Pa = rts_smooth(x[first], P[first], times[first], accel_std_mps2=2.0)
+    xb, Pb = rts_smooth(x[second], P[second], times[second], accel_std_mps2=2.0)
+    np.testing.assert_allclose(out["position"][four], np.concatenate([xa, xb])[:, :3], atol=1e-12)
+    np.testing.assert_allclose(out["state_covariance"][four], np.concatenate([Pa, Pb]), atol=1e-12)
+    x9, _ = rts_smooth(x + 1, P, times, accel_std_mps2=2.0)
+    np.testing.assert_allclose(out["velocity"][out["track_id"] == 9], x9[:, 3:], atol=1e-12)
+    assert set(out["status"][out["track_id"] == 9][:5]) == {"coasting"}
+
+
+def test_written_file_reads_back(tmp_path, swarm_run) -> None:
+    _, config, collector, causal = swarm_run
+    smooth = smoothed_tracks(collector, accel_std_mps2=config.accel_std_mps2)
+    path = tmp_path / "tracks.csv"
+    path.write_text("causal file\n")
+    rows = write_smoothed_tracks(path, smooth)
+    back = read_tracks(path)
+    assert rows == back["frame"].size == smooth["frame"].size
+    np.testing.assert_allclose(back["position"], smooth["position"], atol=1e-6)
+    np.testing.assert_allclose(back["covariance"], smooth["covariance"], rtol=1e-8, atol=1e-15)
+    np.testing.assert_array_equal(back["status"], smooth["status"])
+    assert [p.name for p in tmp_path.iterdir()] == ["tracks.csv"]  # no temporary left
+
+
+def test_empty_run_gives_empty_columns(tmp_path) -> None:
+    out = smoothed_tracks(SmoothingCollector(), accel_std_mps2=1.0)
+    assert out["position"].shape == (0, 3) and out["covariance"].shape == (0, 3, 3)
+    assert write_smoothed_tracks(tmp_path / "t.csv", out) == 0
+    assert read_tracks(tmp_path / "t.csv")["frame"].size == 0

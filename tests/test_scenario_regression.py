@@ -1,0 +1,65 @@
+"""Scenario regressions with fixed seeds: the issue's figures, with the margins stated.
+
+These run the whole in-memory pipeline (simulate → track → evaluate). The full-size
+figures (3 seeds, lightshow-1000, speed) are in ``benchmarks/bench_core.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scenarios.catalog import build_scenario
+from scenarios.metrics import evaluate, range_error_in_band
+from swarmtrack.pipeline import collect_tracks, frames_from_table
+from tracker.config import TrackerConfig
+from tracker.multi_tracker import MultiDroneTracker
+
+
+def _run(name: str, seed: int, **overrides):
+    s = build_scenario(name, seed=seed, **overrides)
+    params = s.meta["params"]
+    frames = frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=params["fps"],
+                               dropped=s.meta["dropped_frames"])
+    tracker = MultiDroneTracker(s.rig, TrackerConfig(pixel_sigma_px=params["pixel_sigma_px"]))
+    results = list(tracker.run(frames))
+    centre = np.mean([c.center_world for c in s.rig.cameras], axis=0)
+    return s, evaluate(s.truth, collect_tracks(results), origin_world=centre)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_crossing_keeps_identities(seed: int) -> None:
+    _, ev = _run("crossing", seed)
+    assert ev.num_switches == 0
+    assert ev.mota >= 0.97  # the issue's target; measured 0.977 / 0.977 on these seeds
+
+
+def test_occluded_drone_keeps_its_id_and_stays_within_a_metre() -> None:
+    s, ev = _run("occlusion", 1)
+    occ = s.meta["occlusions"][0]
+    p = ev.pairs
+    in_gap = np.isin(p.frame, s.truth.frame[(s.truth.time_s >= occ["t0_s"]) & (s.truth.time_s < occ["t1_s"])])
+    mine = p.truth_id == occ["drone_id"]
+    assert np.unique(p.track_id[mine]).size == 1
+    gap_frames = np.unique(s.truth.frame[(s.truth.time_s >= occ["t0_s"]) & (s.truth.time_s < occ["t1_s"])])
+    assert np.unique(p.frame[mine & in_gap]).size == gap_frames.size  # tracked through the whole gap
+    assert p.distance_m[mine & in_gap].max() <= 1.0
+
+
+def test_seed_airsim_range_error_beats_triangulation_by_far() -> None:
+    _, ev = _run("seed-airsim", 1, pixel_sigma_px=1.0)
+    assert ev.mean_range_error_pct <= 3.0  # target 3 %; measured 2.3 %
+    assert ev.num_switches == 0
+
+
+def test_seed_airsim_paper_band_at_two_pixels() -> None:
+    _, ev = _run("seed-airsim", 2, pixel_sigma_px=2.0, range_m=(5.7, 7.7))
+    assert range_error_in_band(ev, 5.7, 7.7) <= 4.0  # target 4 % (the paper: 23 %)
+
+
+def test_swarm50_short_flight_identity_and_consistency() -> None:
+    _, ev = _run("swarm-50", 1, duration_s=10.0, pixel_sigma_px=0.5)
+    assert ev.mota >= 0.97  # 10 s: the start-up frames weigh three times more than in the 30 s figure
+    assert ev.num_switches <= 2
+    _, ev1 = _run("swarm-50", 2, duration_s=10.0)
+    assert 2.0 <= ev1.mean_nees_confirmed <= 4.5

@@ -1,0 +1,493 @@
+"""Train swarmtrack's small single-class drone detector (PyTorch, CPU) and export it to ONNX.
+
+Data: the drone-net photos (github.com/chuanenlin/drone-net: ``images/*.jpg`` with YOLO
+labels ``normalized-labels/*.txt`` = ``class cx cy w h`` as fractions, or ``labels/*.txt``
+in pixels) plus rendered sky scenes (``detection.render``) with small far drones and
+look-alikes (birds, planes, helicopters) left unlabelled as negatives. A fixed 15 % of
+drone-net is the test split, chosen by a seeded hash of each file name, so it never
+depends on listing order and the model never sees it.
+
+The model is anchor-free (FCOS/YOLOX-like) with heads at strides 8, 16 and 32 and exports
+in the YOLOv8 layout ``[B, 5, N]`` (cx, cy, w, h in input pixels, drone score), which
+``detection.OnnxYoloDetector`` reads. Preprocessing is ``detection.postprocess.letterbox``,
+the same function the detector uses.
+
+Example (the full run; the smoke test used ``--tiny --epochs 1 --max-images 24``)::
+
+    python training/train_detector.py --drone-net /data/drone-net --out runs/drone \
+        --epochs 60 --imgsz 640 --batch 16 --export models/drone_detector.onnx --card docs/model_card.md
+
+Needs the ``[train]`` extra: ``torch`` (CPU build) and ``onnx``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import shlex
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from detection.onnx_yolo import OnnxYoloDetector  # noqa: E402
+from detection.postprocess import letterbox  # noqa: E402
+from detection.render import LOOKALIKE_KINDS, Lookalike, make_scene, render_frame  # noqa: E402
+
+STRIDES = (8, 16, 32)
+# an object belongs to a head when its longer side (input px) lies in that head's range
+SIZE_RANGES = ((0.0, 96.0), (48.0, 192.0), (128.0, 1e9))
+
+
+# ---------------------------------------------------------------------------------------------- data
+def split_of(name: str, seed: int, test_frac: float = 0.15, val_frac: float = 0.05) -> str:
+    """'test', 'val' or 'train' from a seeded SHA-256 of the file name (stable across machines)."""
+    h = int.from_bytes(hashlib.sha256(f"{seed}:{name}".encode()).digest()[:8], "big") / 2**64
+    return "test" if h < test_frac else "val" if h < test_frac + val_frac else "train"
+
+
+def read_labels(folder: Path, stem: str, width: int, height: int) -> np.ndarray:
+    """(M, 4) xyxy pixel boxes of one image; normalised labels preferred, pixel labels accepted."""
+    for sub, normalised in (("normalized-labels", True), ("labels", False)):
+        path = folder / sub / f"{stem}.txt"
+        if path.is_file():
+            rows = [r.split() for r in path.read_text().splitlines() if r.strip()]
+            vals = np.array([[float(v) for v in r[1:5]] for r in rows if len(r) >= 5], dtype=np.float64).reshape(-1, 4)
+            if normalised and np.all(vals <= 1.5):
+                vals *= (width, height, width, height)
+            cx, cy, w, h = vals.T
+            return np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1)
+    return np.zeros((0, 4))
+
+
+def list_drone_net(folder: Path, seed: int) -> dict[str, list[Path]]:
+    """Images of each split, sorted by name."""
+    images = sorted((folder / "images").glob("*.jpg")) + sorted((folder / "images").glob("*.png"))
+    if not images:
+        raise SystemExit(f"{folder}/images: no images (expected the drone-net layout images/ + labels/)")
+    out: dict[str, list[Path]] = {"train": [], "val": [], "test": []}
+    for p in images:
+        out[split_of(p.name, seed)].append(p)
+    return out
+
+
+def load_photo(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise SystemExit(f"{path}: cannot read as an image")
+    return image, read_labels(path.parent.parent, path.stem, image.shape[1], image.shape[0])
+
+
+class Synth:
+    """Rendered sky scenes with small drones and look-alikes; a pool of skies is reused (rendering a sky is slow)."""
+
+    def __init__(self, imgsz: int, rng: np.random.Generator, pool: int = 12) -> None:
+        self.imgsz, self.rng = imgsz, rng
+        self.scenes = [make_scene(imgsz, imgsz, rng) for _ in range(pool)]
+
+    def sample(self) -> tuple[np.ndarray, np.ndarray]:
+        rng, n = self.rng, int(self.rng.integers(0, 9))
+        scene = self.scenes[int(rng.integers(len(self.scenes)))]
+        spans = np.exp(rng.uniform(np.log(4), np.log(70), n))
+        centers = rng.uniform(0.05, 0.95, (n, 2)) * self.imgsz
+        depths = rng.uniform(30, 1500, n)
+        looks = [Lookalike(str(rng.choice(LOOKALIKE_KINDS)), tuple(rng.uniform(0.05, 0.95, 2) * self.imgsz),
+                           float(np.exp(rng.uniform(np.log(6), np.log(80)))), float(rng.uniform(-0.5, 0.5)))
+                 for _ in range(int(rng.integers(0, 4)))]
+        frame = render_frame(scene, centers, spans, depths, rng, lookalikes=looks, blur_px=float(rng.choice([0, 0, 0.7])))
+        keep = (frame.visible_fraction > 0.4) & np.all(np.isfinite(frame.boxes_xyxy_px), axis=1)
+        return frame.image, frame.boxes_xyxy_px[keep]
+
+
+def augment(image: np.ndarray, boxes: np.ndarray, imgsz: int, rng: np.random.Generator, sky: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Letterbox to ``imgsz`` at a random scale and place (small far drones), flip, colour, blur, noise."""
+    boxed, lb = letterbox(image, (imgsz, imgsz))
+    b = np.concatenate([lb.to_input(boxes[:, :2]), lb.to_input(boxes[:, 2:])], axis=1) if len(boxes) else boxes
+    scale = float(np.exp(rng.uniform(np.log(0.15), 0.0))) if rng.random() < 0.6 else 1.0
+    if scale < 1.0:
+        small = cv2.resize(boxed, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        canvas = sky.copy() if sky is not None else np.full_like(boxed, 114)
+        ox, oy = (int(rng.integers(0, imgsz - small.shape[1] + 1)), int(rng.integers(0, imgsz - small.shape[0] + 1)))
+        canvas[oy:oy + small.shape[0], ox:ox + small.shape[1]] = small
+        boxed, b = canvas, b * scale + (ox, oy, ox, oy)
+    if rng.random() < 0.5:
+        boxed = boxed[:, ::-1].copy()
+        b = np.stack([imgsz - b[:, 2], b[:, 1], imgsz - b[:, 0], b[:, 3]], axis=1) if len(b) else b
+    hsv = cv2.cvtColor(boxed, cv2.COLOR_BGR2HSV).astype(np.float32)
+    hsv *= rng.uniform((0.95, 0.5, 0.6), (1.05, 1.5, 1.4))
+    boxed = cv2.cvtColor(np.clip(hsv, 0, 255).astype(np.uint8), cv2.COLOR_HSV2BGR)
+    if rng.random() < 0.3:
+        boxed = cv2.GaussianBlur(boxed, (0, 0), float(rng.uniform(0.5, 1.5)))
+    if rng.random() < 0.5:
+        boxed = np.clip(boxed + rng.normal(0, rng.uniform(1, 6), boxed.shape), 0, 255).astype(np.uint8)
+    keep = (b[:, 2] - b[:, 0] >= 2) & (b[:, 3] - b[:, 1] >= 2) if len(b) else np.zeros(0, bool)
+    return boxed, b[keep]
+
+
+def make_batch(items: list[tuple[np.ndarray, np.ndarray]]) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    imgs = np.stack([im[..., ::-1].transpose(2, 0, 1) for im, _ in items]).astype(np.float32) / 255.0
+    return torch.from_numpy(imgs), [torch.from_numpy(np.asarray(b, np.float32).reshape(-1, 4)) for _, b in items]
+
+
+# --------------------------------------------------------------------------------------------- model
+def conv(c_in: int, c_out: int, k: int = 3, s: int = 1) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(c_in, c_out, k, s, k // 2, bias=False), nn.BatchNorm2d(c_out), nn.SiLU(inplace=True))
+
+
+class Block(nn.Module):
+    """Residual pair of 3x3 convolutions."""
+
+    def __init__(self, c: int) -> None:
+        super().__init__()
+        self.a, self.b = conv(c, c), conv(c, c)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.b(self.a(x))
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    widths: tuple[int, ...] = (16, 32, 64, 96, 128)  # stem, /4, /8, /16, /32
+
+    @staticmethod
+    def tiny() -> "ModelConfig":
+        return ModelConfig((8, 16, 16, 24, 32))
+
+
+class DroneNet(nn.Module):
+    """Backbone /2../32, top-down neck, heads at strides 8/16/32 giving (l, t, r, b, score) per cell."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        w0, w1, w2, w3, w4 = cfg.widths
+        # no residual block at stride 4: at 640 px input it alone would cost ~0.5 GMAC of the
+        # ~2 GMAC budget that keeps a 1920x1080 frame under 50 ms on two cores
+        self.stem = nn.Sequential(conv(3, w0, 3, 2), conv(w0, w1, 3, 2))
+        self.c3 = nn.Sequential(conv(w1, w2, 3, 2), Block(w2))
+        self.c4 = nn.Sequential(conv(w2, w3, 3, 2), Block(w3))
+        self.c5 = nn.Sequential(conv(w3, w4, 3, 2), Block(w4))
+        self.lat4, self.lat3 = conv(w4 + w3, w3, 1), conv(w3 + w2, w2, 1)
+        self.heads = nn.ModuleList(nn.Sequential(conv(c, c), nn.Conv2d(c, 5, 1)) for c in (w2, w3, w4))
+        for h in self.heads:  # start with a low score everywhere (RetinaNet's prior)
+            nn.init.constant_(h[-1].bias[4], -4.6)
+
+    def raw(self, x: torch.Tensor) -> list[torch.Tensor]:
+        p3 = self.c3(self.stem(x))
+        p4 = self.c4(p3)
+        p5 = self.c5(p4)
+        n4 = self.lat4(torch.cat([F.interpolate(p5, scale_factor=2.0, mode="nearest"), p4], 1))
+        n3 = self.lat3(torch.cat([F.interpolate(n4, scale_factor=2.0, mode="nearest"), p3], 1))
+        return [h(f) for h, f in zip(self.heads, (n3, n4, p5))]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) in [0, 1] RGB -> (B, 5, N): cx, cy, w, h (input px), drone score."""
+        outs = []
+        for raw, stride in zip(self.raw(x), STRIDES):
+            boxes, logit = decode_level(raw, stride)
+            outs.append(torch.cat([boxes, torch.sigmoid(logit)], 1))
+        return torch.cat(outs, 2)
+
+
+def cell_centres(h: int, w: int, stride: int) -> torch.Tensor:
+    """(2, h * w) cell centres in input pixels, row-major."""
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
+    return torch.stack([xs.reshape(-1), ys.reshape(-1)]) * stride + stride / 2
+
+
+def decode_level(raw: torch.Tensor, stride: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, 5, h, w) -> cxcywh (B, 4, h*w) input px and score logits (B, 1, h*w)."""
+    b, _, h, w = raw.shape
+    r = raw.reshape(b, 5, h * w)
+    ltrb = F.softplus(r[:, :4]) * stride
+    c = cell_centres(h, w, stride)[None]
+    x1, y1 = c[:, 0:1] - ltrb[:, 0:1], c[:, 1:2] - ltrb[:, 1:2]
+    x2, y2 = c[:, 0:1] + ltrb[:, 2:3], c[:, 1:2] + ltrb[:, 3:4]
+    return torch.cat([(x1 + x2) / 2, (y1 + y2) / 2, x2 - x1, y2 - y1], 1), r[:, 4:5]
+
+
+# ---------------------------------------------------------------------------------------------- loss
+def assign(gt: torch.Tensor, centres: torch.Tensor, stride: int, size_range: tuple[float, float]) -> torch.Tensor:
+    """(P,) index of the GT each cell predicts (-1: background): cells within 1.5 strides of a GT's
+    centre, on the head whose size range holds the GT; the smallest GT wins ties."""
+    out = torch.full((centres.shape[1],), -1, dtype=torch.long)
+    if gt.shape[0] == 0:
+        return out
+    side = torch.maximum(gt[:, 2] - gt[:, 0], gt[:, 3] - gt[:, 1])
+    ok = (side >= size_range[0]) & (side < size_range[1])
+    gc = (gt[:, :2] + gt[:, 2:]) / 2
+    near = (torch.abs(centres[0][None] - gc[:, 0:1]) < 1.5 * stride) & (torch.abs(centres[1][None] - gc[:, 1:2]) < 1.5 * stride)
+    near &= ok[:, None]
+    area = ((gt[:, 2] - gt[:, 0]) * (gt[:, 3] - gt[:, 1]))[:, None].expand_as(near)
+    cost = torch.where(near, area, torch.full_like(area, float("inf")))
+    best, idx = cost.min(0)
+    out[torch.isfinite(best)] = idx[torch.isfinite(best)]
+    return out
+
+
+def giou_loss(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """1 - GIoU of xyxy boxes (P, 4)."""
+    iw = (torch.minimum(a[:, 2], b[:, 2]) - torch.maximum(a[:, 0], b[:, 0])).clamp(min=0)
+    ih = (torch.minimum(a[:, 3], b[:, 3]) - torch.maximum(a[:, 1], b[:, 1])).clamp(min=0)
+    inter = iw * ih
+    union = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1]) + (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]) - inter
+    hull = (torch.maximum(a[:, 2], b[:, 2]) - torch.minimum(a[:, 0], b[:, 0])) * \
+           (torch.maximum(a[:, 3], b[:, 3]) - torch.minimum(a[:, 1], b[:, 1]))
+    iou = inter / union.clamp(min=1e-6)
+    return 1 - (iou - (hull - union) / hull.clamp(min=1e-6))
+
+
+def loss_fn(model: DroneNet, images: torch.Tensor, targets: list[torch.Tensor]) -> tuple[torch.Tensor, dict]:
+    cls_terms, box_terms, n_pos = [], [], 0
+    for raw, stride, rng_ in zip(model.raw(images), STRIDES, SIZE_RANGES):
+        boxes, logit = decode_level(raw, stride)
+        centres = cell_centres(raw.shape[2], raw.shape[3], stride)
+        for i, gt in enumerate(targets):
+            idx = assign(gt, centres, stride, rng_)
+            pos = idx >= 0
+            target = pos.float()
+            cls_terms.append(F.binary_cross_entropy_with_logits(logit[i, 0], target, reduction="sum"))
+            if pos.any():
+                b = boxes[i][:, pos].T
+                pred = torch.cat([b[:, :2] - b[:, 2:] / 2, b[:, :2] + b[:, 2:] / 2], 1)
+                box_terms.append(giou_loss(pred, gt[idx[pos]]).sum())
+                n_pos += int(pos.sum())
+    norm = max(n_pos, 1)
+    cls = torch.stack(cls_terms).sum() / norm
+    box = torch.stack(box_terms).sum() / norm if box_terms else images.sum() * 0
+    return cls + 2.0 * box, {"cls": round(float(cls.detach()), 4), "box": round(float(box.detach()), 4), "pos": n_pos}
+
+
+# ------------------------------------------------------------------------------------- train / eval
+def sample_item(photos: list[Path], synth: Synth, args: argparse.Namespace, rng: np.random.Generator) -> tuple:
+    if not photos or rng.random() < args.synthetic_frac:
+        return synth.sample()
+    image, boxes = load_photo(photos[int(rng.integers(len(photos)))])
+    sky = synth.scenes[int(rng.integers(len(synth.scenes)))].sky.astype(np.uint8)
+    return augment(image, boxes, args.imgsz, rng, sky)
+
+
+def save_checkpoint(path: Path, model: nn.Module, opt: torch.optim.Optimizer, epoch: int, rng: np.random.Generator, args) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save({"model": model.state_dict(), "opt": opt.state_dict(), "epoch": epoch,
+                "rng": rng.bit_generator.state, "args": vars(args)}, tmp)
+    tmp.replace(path)
+
+
+def train(args: argparse.Namespace) -> Path:
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(args.seed)
+    splits = list_drone_net(Path(args.drone_net), args.seed)
+    photos = splits["train"][: args.max_images] if args.max_images else splits["train"]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    model = DroneNet(ModelConfig.tiny() if args.tiny else ModelConfig())
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=5e-4)
+    start = 0
+    ckpt = out / "last.pt"
+    if args.resume and ckpt.is_file():
+        state = torch.load(ckpt, map_location="cpu", weights_only=False)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["opt"])
+        start = state["epoch"] + 1
+        rng.bit_generator.state = state["rng"]
+        print(f"resumed from {ckpt} at epoch {start}", flush=True)
+    synth = Synth(args.imgsz, rng, pool=args.sky_pool)
+    total_steps = args.epochs * args.steps_per_epoch
+    t0 = time.perf_counter()
+    for epoch in range(start, args.epochs):
+        model.train()
+        for step in range(args.steps_per_epoch):
+            k = epoch * args.steps_per_epoch + step
+            for g in opt.param_groups:  # cosine decay with a short warm-up
+                g["lr"] = args.lr * min(1.0, (k + 1) / 100) * 0.5 * (1 + math.cos(math.pi * k / max(total_steps, 1)))
+            images, targets = make_batch([sample_item(photos, synth, args, rng) for _ in range(args.batch)])
+            loss, parts = loss_fn(model, images, targets)
+            opt.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+            opt.step()
+            if step % args.log_every == 0:
+                print(f"epoch {epoch} step {step} loss {float(loss):.3f} {parts} {time.perf_counter() - t0:.0f}s", flush=True)
+        save_checkpoint(ckpt, model, opt, epoch, rng, args)
+    return ckpt
+
+
+def export_onnx(ckpt: Path, path: Path, args: argparse.Namespace, command: str) -> Path:
+    import onnx
+
+    state = torch.load(ckpt, map_location="cpu", weights_only=False)
+    model = DroneNet(ModelConfig.tiny() if args.tiny else ModelConfig())
+    model.load_state_dict(state["model"])
+    model.eval()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    dummy = torch.zeros(1, 3, args.imgsz, args.imgsz)
+    torch.onnx.export(model, dummy, str(path), input_names=["images"], output_names=["output0"], opset_version=17,
+                      dynamic_axes={"images": {0: "batch"}, "output0": {0: "batch"}}, dynamo=False)
+    m = onnx.load(str(path))
+    meta = {"names": "{0: 'drone'}", "swarmtrack_layout": "yolov8", "imgsz": str([args.imgsz, args.imgsz]),
+            "stride": "32", "task": "detect", "training_command": command, "epochs": str(state["epoch"] + 1)}
+    onnx.helper.set_model_props(m, meta)
+    onnx.save(m, str(path))
+    size_mb = path.stat().st_size / 2**20
+    if size_mb > 10:
+        raise SystemExit(f"{path}: {size_mb:.1f} MB exceeds the 10 MB budget")
+    return path
+
+
+def average_precision(dets: list, truths: list[np.ndarray], iou_thr: float = 0.5) -> float:
+    """VOC-style all-point AP of single-class detections over images."""
+    scores, hits, n_gt = [], [], sum(len(t) for t in truths)
+    for det, gt in zip(dets, truths):
+        used = np.zeros(len(gt), bool)
+        for box, score in zip(det.boxes_xyxy_px, det.scores):
+            iou = box_iou(box, gt) if len(gt) else np.zeros(0)
+            j = int(np.argmax(iou)) if iou.size else -1
+            hit = j >= 0 and iou[j] >= iou_thr and not used[j]
+            if hit:
+                used[j] = True
+            scores.append(score)
+            hits.append(hit)
+    if n_gt == 0:
+        return float("nan")
+    order = np.argsort(-np.asarray(scores))
+    tp = np.cumsum(np.asarray(hits, float)[order])
+    recall, precision = tp / n_gt, tp / np.arange(1, len(tp) + 1)
+    r = np.concatenate([[0], recall, [1]])
+    p = np.concatenate([[1], precision, [0]])
+    p = np.maximum.accumulate(p[::-1])[::-1]
+    return float(np.sum((r[1:] - r[:-1]) * p[1:]))
+
+
+def box_iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    iw = np.clip(np.minimum(box[2], boxes[:, 2]) - np.maximum(box[0], boxes[:, 0]), 0, None)
+    ih = np.clip(np.minimum(box[3], boxes[:, 3]) - np.maximum(box[1], boxes[:, 1]), 0, None)
+    inter = iw * ih
+    union = (box[2] - box[0]) * (box[3] - box[1]) + (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]) - inter
+    return inter / np.maximum(union, 1e-9)
+
+
+def evaluate(onnx_path: Path, args: argparse.Namespace) -> dict:
+    """mAP@0.5 on the drone-net test split, and recall/precision on fresh rendered scenes (drones >= 10 px)."""
+    det = OnnxYoloDetector(onnx_path, conf=0.001, imgsz=args.imgsz, threads=args.threads)
+    test = list_drone_net(Path(args.drone_net), args.seed)["test"][: args.max_test or None]
+    dets, truths = [], []
+    for p in test:
+        image, boxes = load_photo(p)
+        dets.append(det.detect([image])[0])
+        truths.append(boxes)
+    result = {"drone_net_test_images": len(test), "drone_net_test_map50": average_precision(dets, truths)}
+    rng = np.random.default_rng(args.seed + 1000)  # scenes the model never saw
+    synth, tp, fp, n_gt = Synth(args.imgsz, rng, pool=4), 0, 0, 0
+    confident = OnnxYoloDetector(onnx_path, conf=0.25, imgsz=args.imgsz, threads=args.threads)
+    for _ in range(args.synthetic_eval):
+        image, gt = synth.sample()
+        gt = gt[np.maximum(gt[:, 2] - gt[:, 0], gt[:, 3] - gt[:, 1]) >= 10]
+        d = confident.detect([image])[0]
+        used = np.zeros(len(gt), bool)
+        for box in d.boxes_xyxy_px:
+            iou = box_iou(box, gt) if len(gt) else np.zeros(0)
+            j = int(np.argmax(iou)) if iou.size else -1
+            if j >= 0 and iou[j] >= 0.3 and not used[j]:
+                used[j], tp = True, tp + 1
+            elif j < 0 or iou[j] < 0.1:  # detections on drones < 10 px are neither hits nor false alarms
+                fp += 1
+        n_gt += len(gt)
+    result.update(rendered_frames=args.synthetic_eval, rendered_recall=tp / max(n_gt, 1), rendered_precision=tp / max(tp + fp, 1))
+    return result
+
+
+CARD = """# swarmtrack drone detector — model card
+
+- File: `{model}` ({size_mb:.2f} MB), ONNX opset 17, input `images` [B, 3, {imgsz}, {imgsz}] RGB in [0, 1]
+  (letterboxed, `detection.postprocess.letterbox`), output `output0` [B, 5, N] (YOLOv8 layout: cx, cy, w, h
+  in input pixels, drone score). One class: `drone`.
+- Architecture: anchor-free, heads at strides 8/16/32, {params} parameters (`training/train_detector.py`, `{width}` widths).
+- Trained: {date}, {epochs} epochs x {steps} steps x batch {batch}, seed {seed}, on CPU.
+
+## Data
+- drone-net (github.com/chuanenlin/drone-net, 2,664 labelled photos; not redistributed here): fixed split by
+  SHA-256 of `"{seed}:<file name>"`: 15 % test (never seen in training), 5 % val, 80 % train
+  ({n_train} train images used).
+- Rendered sky scenes (`detection.render`): {synthetic_frac:.0%} of samples; 0-8 drones of 4-70 px, birds,
+  planes and helicopters as unlabelled negatives, clouds, sun glare, tree lines, noise.
+- Augmentation: random scale 0.15-1 pasted on rendered sky, flips, HSV gain, blur, noise.
+
+## Exact command
+```
+{command}
+```
+
+## Results
+| what | value | target |
+|---|---|---|
+| drone-net test split mAP@0.5 ({drone_net_test_images} images) | {drone_net_test_map50:.3f} | >= 0.80 |
+| rendered scenes, drones >= 10 px: recall ({rendered_frames} frames) | {rendered_recall:.3f} | >= 0.95 |
+| rendered scenes: precision | {rendered_precision:.3f} | >= 0.95 |
+
+## Limits
+Trained on photos of DJI-like quadcopters and rendered sprites; fixed-wing drones, night, and
+drones below ~8 px at the network input are out of scope (use `--detector blob` for the latter).
+"""
+
+
+def write_card(path: Path, onnx_path: Path, metrics: dict, args: argparse.Namespace, command: str, n_train: int) -> None:
+    model = DroneNet(ModelConfig.tiny() if args.tiny else ModelConfig())
+    text = CARD.format(model=onnx_path.as_posix(), size_mb=onnx_path.stat().st_size / 2**20, imgsz=args.imgsz,
+                       params=sum(p.numel() for p in model.parameters()), width="tiny" if args.tiny else "default",
+                       date=time.strftime("%Y-%m-%d"), epochs=args.epochs, steps=args.steps_per_epoch, batch=args.batch,
+                       seed=args.seed, n_train=n_train, synthetic_frac=args.synthetic_frac, command=command, **metrics)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--drone-net", required=True, help="the drone-net folder (images/ + normalized-labels/ or labels/)")
+    p.add_argument("--out", default="runs/drone", help="checkpoints and metrics go here")
+    p.add_argument("--epochs", type=int, default=60)
+    p.add_argument("--steps-per-epoch", type=int, default=200)
+    p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--imgsz", type=int, default=640)
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--synthetic-frac", type=float, default=0.35, help="share of rendered sky samples")
+    p.add_argument("--sky-pool", type=int, default=12, help="rendered skies reused across samples")
+    p.add_argument("--max-images", type=int, default=0, help="use only the first N training photos (smoke tests)")
+    p.add_argument("--max-test", type=int, default=0, help="evaluate on only N test photos (smoke tests; 0 = all)")
+    p.add_argument("--synthetic-eval", type=int, default=100, help="rendered frames for recall/precision")
+    p.add_argument("--tiny", action="store_true", help="a very small model (smoke tests)")
+    p.add_argument("--resume", action="store_true", help="continue from <out>/last.pt")
+    p.add_argument("--log-every", type=int, default=20)
+    p.add_argument("--export", default="", help="write the ONNX model here (default <out>/drone_detector.onnx)")
+    p.add_argument("--card", default="", help="write the model card here (default <out>/model_card.md)")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    command = "python training/train_detector.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    ckpt = train(args)
+    out = Path(args.out)
+    onnx_path = export_onnx(ckpt, Path(args.export) if args.export else out / "drone_detector.onnx", args, command)
+    metrics = evaluate(onnx_path, args)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    print(json.dumps(metrics, indent=2))
+    n_train = len(list_drone_net(Path(args.drone_net), args.seed)["train"][: args.max_images or None])
+    write_card(Path(args.card) if args.card else out / "model_card.md", onnx_path, metrics, args, command, n_train)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
