@@ -15,6 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
+from detection.errors import DetectionError
 from geometry.errors import InputError
 from swarmtrack import __version__
 
@@ -30,6 +31,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.run(args) or 0)
     except InputError as err:
+        print(f"swarmtrack: error: {err}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except DetectionError as err:
         print(f"swarmtrack: error: {err}", file=sys.stderr)
         return EXIT_USER_ERROR
     except KeyboardInterrupt:
@@ -62,13 +66,36 @@ def _build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("track", help="track detections.csv into tracks.csv",
                        description="Track the detections of a calibrated rig into 3D tracks (tracks.csv).")
     p.add_argument("--rig", type=Path, required=True, help="rig.json")
-    p.add_argument("--detections", type=Path, required=True, help="detections.csv")
+    p.add_argument("--detections", type=Path, help="detections.csv (or give --video / --images)")
     p.add_argument("--out", type=Path, required=True, help="tracks.csv to write (progressively)")
     p.add_argument("--no-covariance", action="store_true", help="omit the position covariance columns")
+    p.add_argument("--smooth", action="store_true",
+                   help="offline: Rauch-Tung-Striebel smoothing of every track; tracks.csv is replaced at the end")
+    _add_video_options(p)
     _add_tracker_options(p)
     _add_rerun_options(p)
+    _add_stream_options(p)
     p.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress line on stderr")
     p.set_defaults(run=_cmd_track)
+
+    p = sub.add_parser("detect", help="run a 2D detector on videos or image folders into detections.csv",
+                       description="Detect drones in every view of every frame (detect once, track many times).")
+    p.add_argument("--rig", type=Path, required=True, help="rig.json")
+    p.add_argument("--out", type=Path, required=True, help="detections.csv to write")
+    _add_video_options(p)
+    p.add_argument("--progress", choices=("auto", "on", "off"), default="auto")
+    p.set_defaults(run=_cmd_detect)
+
+    p = sub.add_parser("report", help="per-track report, plots and a one-page HTML summary of a flight",
+                       description="Write report/: per-track table (CSV, JSON), swarm summary, plots and index.html.")
+    p.add_argument("--tracks", type=Path, required=True)
+    p.add_argument("--rig", type=Path, required=True)
+    p.add_argument("--truth", type=Path, help="truth.csv: adds the evaluation and error-vs-range")
+    p.add_argument("--assets", type=Path, help="assets.json: min range to each protected asset")
+    p.add_argument("--out", type=Path, required=True, help="report folder (created)")
+    p.add_argument("--pixel-sigma", type=float, default=1.0, help="detection noise for the Cramér-Rao curve, px")
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(run=_cmd_report)
 
     p = sub.add_parser("eval", help="score tracks.csv against truth.csv",
                        description="CLEAR-MOT (MOTA, MOTP), IDF1, ID switches, fragmentations, RMSE, NEES and "
@@ -125,12 +152,50 @@ _SCENARIO_KEYS = ("pixel_sigma_px", "p_detect", "clutter_per_image", "duration_s
 def _add_tracker_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("tracker")
     g.add_argument("--pixel-sigma", type=float, help="assumed detection noise, px (default: the scenario's, else 1)")
-    g.add_argument("--accel-std", type=float, help="process noise: white acceleration std, m/s² (default 3)")
+    g.add_argument("--motion", choices=("imm", "cv"), help="motion model: imm = constant velocity + constant "
+                   "acceleration (default), cv = constant velocity only")
+    g.add_argument("--accel-std", type=float, help="constant-velocity process noise: white acceleration std, m/s² "
+                   "(default 1 with imm, 3 with cv)")
     g.add_argument("--max-coast", type=float, help="seconds a confirmed track may go unobserved (default 1)")
     g.add_argument("--confirm", type=_m_of_n, metavar="M/N", help="confirmation: M stereo hits in the first N frames (default 3/5)")
     g.add_argument("--reacquire", type=float, help="seconds a lost track stays re-acquirable (default 5)")
     g.add_argument("--min-range", type=float, help="new tracks closer than this (m) are rejected")
     g.add_argument("--max-range", type=float, help="new tracks farther than this (m) are rejected")
+
+
+def _add_video_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("video input (instead of --detections)")
+    g.add_argument("--video", action="append", default=[], type=_named_path, metavar="CAMERA=FILE",
+                   help="a camera's video file; repeat per camera")
+    g.add_argument("--images", action="append", default=[], type=_named_path, metavar="CAMERA=DIR",
+                   help="a camera's image sequence folder; repeat per camera")
+    g.add_argument("--side-by-side", metavar="LEFT,RIGHT", help="split the one --video into these views")
+    g.add_argument("--detector", choices=("onnx", "blob"), default="onnx",
+                   help="onnx: a YOLO-family model (default); blob: classical blobs against sky")
+    g.add_argument("--model", type=Path, help="ONNX model (default: models/drone_detector.onnx)")
+    g.add_argument("--conf", type=float, default=0.25, help="score threshold (default 0.25)")
+    g.add_argument("--nms", type=float, default=0.45, help="NMS IoU threshold (default 0.45)")
+    g.add_argument("--imgsz", type=int, default=640, help="model input size, px (default 640)")
+    g.add_argument("--classes", type=lambda t: [int(v) for v in t.split(",")], help="class ids to keep, e.g. 0")
+    g.add_argument("--threads", type=int, help="inference threads")
+    g.add_argument("--video-fps", type=float, help="frame rate of image folders (default: the rig's fps)")
+
+
+def _add_stream_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("live stream (docs/stream.md)")
+    g.add_argument("--stream", action="append", default=[], metavar="SPEC",
+                   help="send each frame's tracks as it is done: jsonl:PATH, jsonl:- (stdout), udp:HOST:PORT, "
+                        "sapient:PATH (SAPIENT BSI Flex 335 v2.0, needs --origin); repeatable")
+    g.add_argument("--assets", type=Path, help="assets.json: protected zones (CPA/TCPA, entry times, alerts, threat)")
+    g.add_argument("--origin", metavar="LAT,LON[,ALT]", help="WGS84 position of the world origin (x east, y north, z up)")
+    g.add_argument("--node-id", metavar="UUID", help="SAPIENT node id (default: random per run)")
+
+
+def _named_path(text: str) -> tuple[str, Path]:
+    name, sep, path = text.partition("=")
+    if not sep or not name or not path:
+        raise argparse.ArgumentTypeError(f"expected CAMERA=PATH, got {text!r}")
+    return name, Path(path)
 
 
 def _add_rerun_options(p: argparse.ArgumentParser) -> None:
@@ -221,6 +286,8 @@ def _tracker_config(args: argparse.Namespace, *, default_sigma: float | None = N
             kw[key] = getattr(args, arg)
     if args.confirm is not None:
         kw["confirm_hits"], kw["confirm_window"] = args.confirm
+    if args.motion is not None:
+        kw["motion"] = args.motion
     return TrackerConfig(**kw)
 
 
@@ -232,20 +299,129 @@ def _cmd_track(args: argparse.Namespace) -> int:
     config = _tracker_config(args)
     rig = load_rig(args.rig)
     check_writable(args.out)
+    if (args.detections is None) == (not args.video and not args.images):
+        raise InputError("track: give either --detections FILE or --video/--images sources")
+    if args.assets is not None and not args.stream:
+        raise InputError("--assets: only streams use it; add --stream SPEC")
     sinks = _open_sinks(args, rig)  # fails on a bad --rrd before any tracking
-    detections = read_detections(args.detections, rig, warn=_warn)
-    n_frames = int(detections.frame_numbers.size)
-    progress = Progress(n_frames, enabled=_progress_enabled(args.progress, n_frames))
     try:
+        sinks += _open_streams(args, rig, config)
+        if args.detections is not None:
+            detections = read_detections(args.detections, rig, warn=_warn)
+            n_frames = int(detections.frame_numbers.size)
+            frames = detections.frames(rig, fill_gaps=True)
+        else:
+            frames, n_frames = _video_frames(args, rig, sinks)
+        collector = None
+        if args.smooth:
+            from swarmtrack.smoothing import SmoothingCollector
+
+            collector = SmoothingCollector()
+        progress = Progress(n_frames, enabled=_progress_enabled(args.progress, n_frames))
         with TracksWriter(args.out, with_covariance=not args.no_covariance) as writer:
-            stats = track_frames(rig, detections.frames(rig, fill_gaps=True), config=config, writer=writer, sinks=sinks, progress=progress)
+            stats = track_frames(rig, frames, config=config, writer=writer, sinks=sinks, progress=progress,
+                                 observers=[collector] if collector else ())
     finally:
         for sink in sinks:
             sink.close()
+    out = sys.stderr if any(spec.endswith(":-") for spec in args.stream) else sys.stdout
+    if collector is not None:
+        from swarmtrack.smoothing import smoothed_tracks, write_smoothed_tracks
+
+        rows = write_smoothed_tracks(args.out, smoothed_tracks(collector, accel_std_mps2=config.accel_std_mps2),
+                                     with_covariance=not args.no_covariance)
+        print(f"smoothed {rows} rows (Rauch-Tung-Striebel) -> {args.out}", file=out)
     print(f"tracked {stats.frames} frames in {stats.total_secs:.2f} s (tracker {stats.tracker_fps:.0f} frames/s): "
-          f"{stats.track_ids} tracks, {stats.rows_written} rows -> {args.out}")
+          f"{stats.track_ids} tracks, {stats.rows_written} rows -> {args.out}", file=out)
     if args.rrd:
-        print(f"recording: {args.rrd}  (open with: rerun {args.rrd})")
+        print(f"recording: {args.rrd}  (open with: rerun {args.rrd})", file=out)
+    return 0
+
+
+def _open_streams(args: argparse.Namespace, rig, config) -> list:
+    if not args.stream:
+        return []
+    from swarmtrack.stream import open_stream_sinks
+
+    return list(open_stream_sinks(args.stream, rig, config=config, assets_path=args.assets, origin=args.origin,
+                                  node_id=args.node_id))
+
+
+def _open_video(args: argparse.Namespace, rig):
+    from detection.video import open_cameras, parse_side_by_side
+
+    fps = args.video_fps if args.video_fps is not None else ({c.name: c.fps for c in rig.cameras if c.fps} or None)
+    return open_cameras(dict(args.video) or None, dict(args.images) or None,
+                        side_by_side=parse_side_by_side(args.side_by_side) if args.side_by_side else None, fps=fps)
+
+
+def _detector(args: argparse.Namespace):
+    if args.detector == "blob":
+        from detection.blob import BlobDetector
+
+        return BlobDetector()
+    from detection.onnx_yolo import OnnxYoloDetector
+
+    model = args.model if args.model is not None else Path(__file__).resolve().parents[1] / "models" / "drone_detector.onnx"
+    if not Path(model).exists():
+        raise InputError(f"{model}: no such model file (train one with training/train_detector.py, pass --model, "
+                         "or use --detector blob)")
+    return OnnxYoloDetector(model, conf=args.conf, nms=args.nms, imgsz=args.imgsz, classes=args.classes,
+                            threads=args.threads)
+
+
+def _video_frames(args: argparse.Namespace, rig, sinks):
+    from swarmtrack.detect_pipeline import detect_frames
+
+    reader = _open_video(args, rig)
+    detector = _detector(args)
+
+    def frames():
+        with reader:
+            for fd, frame_set in detect_frames(rig, reader, detector):
+                for sink in sinks:
+                    log_image = getattr(sink, "log_image", None)
+                    if log_image is not None:
+                        for name, image in frame_set.images.items():
+                            log_image(name, fd.frame, fd.time_s, image)
+                yield fd
+
+    return frames(), reader.frame_count
+
+
+def _cmd_detect(args: argparse.Namespace) -> int:
+    from geometry.rig import load_rig
+    from swarmtrack.detect_pipeline import detect_video_to_detections
+    from swarmtrack.formats import check_writable, write_detections
+    from swarmtrack.pipeline import Progress
+
+    rig = load_rig(args.rig)
+    check_writable(args.out)
+    if not args.video and not args.images:
+        raise InputError("detect: give --video CAMERA=FILE or --images CAMERA=DIR sources")
+    reader = _open_video(args, rig)
+    detector = _detector(args)
+    n = reader.frame_count
+    with reader:
+        cols = detect_video_to_detections(rig, reader, detector,
+                                          progress=Progress(n, enabled=_progress_enabled(args.progress, n or 0),
+                                                            label="detect"))
+    write_detections(args.out, cols, rig)
+    print(f"detected {len(cols['frame'])} boxes in {len(np.unique(cols['frame']))} frames -> {args.out}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from geometry.rig import load_rig
+    from swarmtrack.formats import read_tracks, read_truth
+    from swarmtrack.report import write_report
+
+    rig = load_rig(args.rig)
+    tracks = read_tracks(args.tracks)
+    truth = read_truth(args.truth) if args.truth else None
+    write_report(tracks, rig, args.out, truth=truth, assets=args.assets, pixel_sigma_px=args.pixel_sigma,
+                 plots=not args.no_plots)
+    print(f"report: {args.out}/index.html")
     return 0
 
 

@@ -79,11 +79,14 @@ def track_frames(
     config: TrackerConfig,
     writer=None,
     sinks: Sequence[FrameSink] = (),
+    observers: Sequence = (),
     progress: Progress | None = None,
 ) -> RunStats:
-    """Run the tracker over ``frames``; write each result (``writer.write_frame``) and log it to ``sinks``."""
+    """Run the tracker over ``frames``; write each result (``writer.write_frame``), log it to
+    ``sinks`` (viewers, streams) and hand it to ``observers`` (``add(result)``, e.g. a smoother)."""
     start = time.perf_counter()
-    tracker = MultiDroneTracker(rig, config, report_measurements=bool(sinks))
+    wants_points = any(getattr(s, "wants_measurements", True) for s in sinks)
+    tracker = MultiDroneTracker(rig, config, report_measurements=wants_points)
     tracker_secs = 0.0
     n_frames = 0
     ids: set[int] = set()
@@ -98,6 +101,8 @@ def track_frames(
         ids.update(result.track_ids[reported].tolist())
         for sink in sinks:
             sink.log_frame(frame, result)
+        for observer in observers:
+            observer.add(result)
         if progress is not None:
             progress.advance()
     if progress is not None:

@@ -233,6 +233,8 @@ class StreamSink:
     line on stderr; later frames are dropped for this sink only.
     """
 
+    wants_measurements = False  # streams do not need the per-frame display points
+
     def __init__(self, spec: str, builder: MessageBuilder) -> None:
         self.spec = spec
         self.builder = builder

@@ -22,7 +22,9 @@ class TrackerConfig:
     Attributes
     ----------
     pixel_sigma_px : std of a detection centre per image axis (px).
-    accel_std_mps2 : white-noise acceleration std per axis of the motion model (m/s²).
+    accel_std_mps2 : white-noise acceleration std per axis of the constant-velocity model
+        (m/s²); default 1.0 with the IMM (its constant-acceleration model takes the
+        manoeuvres) and 3.0 with the plain CV filter.
     gate_prob : probability mass inside the association gates (chi-square quantile).
     init_speed_std_mps : prior std of each velocity component of a new track (m/s).
     confirm_hits, confirm_window : a tentative track is confirmed after ``confirm_hits``
@@ -44,7 +46,7 @@ class TrackerConfig:
     """
 
     pixel_sigma_px: float = 1.0
-    accel_std_mps2: float = 3.0
+    accel_std_mps2: float | None = None
     gate_prob: float = 0.9999
     init_speed_std_mps: float = 4.0
     confirm_hits: int = 3
@@ -58,14 +60,16 @@ class TrackerConfig:
     iekf_iterations: int = 2
     epipolar_gate_sigmas: float = 4.0
     size_ratio_sigma: float = 0.3
-    motion: str = "cv"
-    imm: ImmConfig = field(default_factory=ImmConfig)
+    motion: str = "imm"
+    imm: ImmConfig = field(default_factory=lambda: ImmConfig(ca_jerk_psd_m2s5=50.0))
 
     def __post_init__(self) -> None:
         positive = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "max_coast_secs",
                     "max_range_m", "epipolar_gate_sigmas", "reacquire_max_dist_m")
         if self.motion not in ("cv", "imm"):
             raise InputError(f"tracker config motion: must be 'cv' or 'imm', got {self.motion!r}")
+        if self.accel_std_mps2 is None:
+            object.__setattr__(self, "accel_std_mps2", 1.0 if self.motion == "imm" else 3.0)
         if not isinstance(self.imm, ImmConfig):
             raise InputError(f"tracker config imm: must be an ImmConfig, got {type(self.imm).__name__}")
         for f in fields(self):

@@ -82,6 +82,7 @@ class MultiDroneTracker:
         self._advance_time(frame.frame, t)
         views = self._views(frame)
         events: list[TrackEvent] = []
+        self._retire_stale(frame.frame, t, events)
         track_dets, projections = self._associate(views)
         merge = self._merge_split_views(track_dets, views, projections)
         nis, nis_dof, masks = self._update(merge.update_dets, views, projections)
@@ -405,6 +406,24 @@ class MultiDroneTracker:
             events += self._confirm(np.flatnonzero(new_confirmed), t, frame)
         self._expire_dormant(t, frame, events)
         return events
+
+    def _retire_stale(self, frame: int, t: float, events: list[TrackEvent]) -> None:
+        """Retire tracks unobserved for longer than their coast limit *before* association, so
+        a long-lost track with a grown covariance cannot claim a new drone's detections."""
+        tr = self._tracks
+        if len(tr) == 0:
+            return
+        since = t - tr.last_update_s
+        tentative = tr.status == TrackStatus.TENTATIVE
+        stale_confirmed = ~tentative & (since > self.config.max_coast_secs)
+        stale_tentative = tentative & (since > self.config.tentative_max_coast_secs)
+        if not (stale_confirmed.any() or stale_tentative.any()):
+            return
+        for i in np.flatnonzero(stale_tentative):
+            events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted", "lost before confirmation"))
+        if stale_confirmed.any():
+            self._retire(tr.select(stale_confirmed), t, frame, events)
+        self._tracks = tr.select(~(stale_confirmed | stale_tentative))
 
     def _retire(self, retired: TrackTable, t: float, frame: int, events: list[TrackEvent]) -> None:
         for i in range(len(retired)):
