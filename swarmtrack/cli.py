@@ -70,7 +70,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="tracks.csv to write (progressively)")
     p.add_argument("--no-covariance", action="store_true", help="omit the position covariance columns")
     p.add_argument("--smooth", action="store_true",
-                   help="offline: Rauch-Tung-Striebel smoothing of every track; tracks.csv is replaced at the end")
+                   help="offline: Rauch-Tung-Striebel smoothing of every track; tracks.csv is replaced at the end. "
+                        "The smoother's model is constant velocity, so the forward filter runs with --motion cv "
+                        "unless --motion is given")
     _add_video_options(p)
     _add_tracker_options(p)
     _add_rerun_options(p)
@@ -296,6 +298,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from swarmtrack.formats import TracksWriter, check_writable, read_detections
     from swarmtrack.pipeline import Progress, track_frames
 
+    if args.smooth and args.motion is None:
+        args.motion = "cv"  # RTS needs the forward filter's own (CV) model
     config = _tracker_config(args)
     rig = load_rig(args.rig)
     check_writable(args.out)
