@@ -71,8 +71,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-covariance", action="store_true", help="omit the position covariance columns")
     p.add_argument("--smooth", action="store_true",
                    help="offline: Rauch-Tung-Striebel smoothing of every track; tracks.csv is replaced at the end. "
-                        "The smoother's model is constant velocity, so the forward filter runs with --motion cv "
-                        "unless --motion is given")
+                        "The smoother's model is constant velocity, the default forward filter's")
     _add_video_options(p)
     _add_tracker_options(p)
     _add_rerun_options(p)
@@ -154,8 +153,8 @@ _SCENARIO_KEYS = ("pixel_sigma_px", "p_detect", "clutter_per_image", "duration_s
 def _add_tracker_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("tracker")
     g.add_argument("--pixel-sigma", type=float, help="assumed detection noise, px (default: the scenario's, else 1)")
-    g.add_argument("--motion", choices=("imm", "cv"), help="motion model: imm = constant velocity + constant "
-                   "acceleration (default), cv = constant velocity only")
+    g.add_argument("--motion", choices=("cv", "imm"), help="motion model: cv = constant velocity (default), "
+                   "imm = interacting constant velocity + constant acceleration (manoeuvring drones)")
     g.add_argument("--accel-std", type=float, help="constant-velocity process noise: white acceleration std, m/s² "
                    "(default 1 with imm, 3 with cv)")
     g.add_argument("--max-coast", type=float, help="seconds a confirmed track may go unobserved (default 1)")
@@ -298,8 +297,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from swarmtrack.formats import TracksWriter, check_writable, read_detections
     from swarmtrack.pipeline import Progress, track_frames
 
-    if args.smooth and args.motion is None:
-        args.motion = "cv"  # RTS needs the forward filter's own (CV) model
+    if args.smooth and args.motion == "imm":
+        _warn("--smooth uses a constant-velocity RTS smoother; with --motion imm it is an approximation")
     config = _tracker_config(args)
     rig = load_rig(args.rig)
     check_writable(args.out)

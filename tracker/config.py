@@ -39,6 +39,8 @@ class TrackerConfig:
         of each other's epipolar line.
     size_ratio_sigma : relative std of detection box sizes, for the stereo size cue
         (0 turns the cue off).
+    max_speed_mps : a track faster than this is implausible for a drone and is deleted
+        (a range runaway when only one camera sees it, or a bad initialisation).
     motion : ``"cv"`` (constant velocity, white-noise acceleration) or ``"imm"`` (an
         interacting multiple model of CV and constant acceleration; its CV model uses
         ``accel_std_mps2``, the rest comes from ``imm``).
@@ -60,11 +62,12 @@ class TrackerConfig:
     iekf_iterations: int = 2
     epipolar_gate_sigmas: float = 4.0
     size_ratio_sigma: float = 0.3
-    motion: str = "imm"
+    max_speed_mps: float = 60.0
+    motion: str = "cv"
     imm: ImmConfig = field(default_factory=lambda: ImmConfig(ca_jerk_psd_m2s5=50.0))
 
     def __post_init__(self) -> None:
-        positive = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "max_coast_secs",
+        positive = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "max_coast_secs", "max_speed_mps",
                     "max_range_m", "epipolar_gate_sigmas", "reacquire_max_dist_m")
         if self.motion not in ("cv", "imm"):
             raise InputError(f"tracker config motion: must be 'cv' or 'imm', got {self.motion!r}")

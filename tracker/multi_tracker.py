@@ -276,7 +276,11 @@ class MultiDroneTracker:
             mx, mP, mu = tr.model_x.copy(), tr.model_P.copy(), tr.mode_probs.copy()
             mx[rows], mP[rows], loglik, nis_m = imm.update(mx[rows], mP[rows], z, measure, R, valid=valid,
                                                            iterations=self.config.iekf_iterations)
-            mu[rows] = imm.mode_probabilities(tr.mode_probs[rows], loglik)
+            # One view does not observe range: a model that fits the bearings by accelerating
+            # in depth must not gain weight from it (it would run the range away), so
+            # single-view updates leave the mode probabilities at their prediction.
+            stereo = valid.sum(axis=1) >= 4
+            mu[rows] = np.where(stereo[:, None], imm.mode_probabilities(tr.mode_probs[rows], loglik), tr.mode_probs[rows])
             xc, Pc = imm.combine(mx[rows], mP[rows], mu[rows])
             x[rows], P[rows] = xc[:, :6], Pc[:, :6, :6]
             nis[rows] = np.sum(tr.mode_probs[rows] * nis_m, axis=1)  # prediction-weighted NIS
@@ -390,6 +394,13 @@ class MultiDroneTracker:
         status[confirmed_like & updated] = TrackStatus.CONFIRMED
         status[confirmed_like & ~updated] = TrackStatus.COASTING
         retire = confirmed_like & (since > cfg.max_coast_secs) & ~force_delete
+        implausible = ~force_delete & self._implausible(tr)
+        for i in np.flatnonzero(implausible):
+            events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted",
+                                     f"implausible: faster than {cfg.max_speed_mps:g} m/s or beyond {cfg.max_range_m:g} m"))
+        force_delete = force_delete | implausible
+        retire &= ~implausible
+        drop_tentative &= ~implausible
         for i in np.flatnonzero(was_confirmed & ~updated & ~retire):
             events.append(TrackEvent(t, frame, int(tr.ids[i]), "coasting", "no detection in any camera"))
         for i in np.flatnonzero(drop_tentative):
@@ -406,6 +417,12 @@ class MultiDroneTracker:
             events += self._confirm(np.flatnonzero(new_confirmed), t, frame)
         self._expire_dormant(t, frame, events)
         return events
+
+    def _implausible(self, tr: TrackTable) -> np.ndarray:
+        """(N,) tracks moving faster than a drone can, or gone beyond the admissible range."""
+        speed = np.linalg.norm(tr.x[:, 3:6], axis=1)
+        rng = np.linalg.norm(tr.x[:, :3] - self._matcher.centre, axis=1)
+        return (speed > self.config.max_speed_mps) | (rng > self.config.max_range_m)
 
     def _retire_stale(self, frame: int, t: float, events: list[TrackEvent]) -> None:
         """Retire tracks unobserved for longer than their coast limit *before* association, so

@@ -59,6 +59,7 @@ class LeftoverMatcher:
         self._reproj_gate2 = gate_sigmas**2
         self._range = (min_range_m, max_range_m)
         self._center = np.mean([c.center_world for c in cameras], axis=0)
+        self.centre = self._center  # (3,) rig centre (mean camera centre), m
 
     def match(self, ideal_px: Sequence[np.ndarray | None], sizes_px: Sequence[np.ndarray | None] | None = None) -> StereoCandidates:
         """Candidates from per-view leftovers ``ideal_px[v]`` ((n_v, 2) ideal pixels or None).
