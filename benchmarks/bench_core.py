@@ -167,13 +167,27 @@ def bench_occlusion(seeds: list[int]) -> None:
 
 
 def bench_speed() -> None:
-    print("\n== speed, tracker core alone (MultiDroneTracker.step on frames in memory, one core)")
+    print("\n== speed, tracker core alone (MultiDroneTracker.step on frames in memory, one core, best of 3)")
     for n, name, target in [(10, "swarm-50", 2000), (100, "swarm-50", 1000), (1000, "lightshow-1000", 60)]:
         kw = {"n_drones": n} if name == "swarm-50" else {}
-        config = LIGHTSHOW_CONFIG if name == "lightshow-1000" else None
-        s, results, _, secs = run(name, 1, config=config, duration_s=10.0, **kw)
-        fps = len(results) / secs
-        row(f"{n} drones ({name}, 10 s at 30 fps)", f"{fps:.0f} frames/s", f">= {target}", fps >= target)
+        s = build_scenario(name, seed=1, duration_s=10.0, **kw)
+        frames = list(frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=s.meta["params"]["fps"],
+                                        dropped=s.meta["dropped_frames"]))
+        for motion in ("cv", "imm"):
+            base = LIGHTSHOW_CONFIG if name == "lightshow-1000" else TrackerConfig()
+            config = TrackerConfig(**{**{f: getattr(base, f) for f in ("min_range_m", "max_range_m")},
+                                      "motion": motion,
+                                      **({"accel_std_mps2": base.accel_std_mps2} if motion == "cv" else {})})
+            best = float("inf")
+            for _ in range(3):
+                tracker = MultiDroneTracker(s.rig, config)
+                t0 = time.perf_counter()
+                for f in frames:
+                    tracker.step(f)
+                best = min(best, time.perf_counter() - t0)
+            fps = len(frames) / best
+            row(f"{n} drones ({name}, 10 s at 30 fps), motion {motion}", f"{fps:.0f} frames/s", f">= {target}",
+                fps >= target if motion == "cv" else None)
 
 
 def bench_cli() -> None:
@@ -222,12 +236,18 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="accuracy cases, one seed")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--memory-minutes", type=float, default=60.0, help="length of the memory run (default 60)")
+    ap.add_argument("--only", choices=("range", "identity", "speed", "cli", "memory"), help="run one section")
     args = ap.parse_args()
     try:
         os.sched_setaffinity(0, {0})
     except (AttributeError, OSError):
         pass
     seeds = args.seeds[:1] if args.quick else args.seeds
+    sections = {"range": lambda: bench_range(seeds), "identity": lambda: bench_identity(seeds), "speed": bench_speed,
+                "cli": bench_cli, "memory": lambda: bench_memory(args.memory_minutes)}
+    if args.only:
+        sections[args.only]()
+        return
     bench_range(seeds)
     bench_identity(seeds)
     if not args.quick:

@@ -176,11 +176,44 @@ def gate_pairs_mahalanobis(
     if T * D <= _DENSE_LIMIT:
         ti, di = np.nonzero(np.isfinite(gate_radius_px)[:, None] & (row_group[:, None] == col_group[None, :]))
     else:
-        ti, di = _tree_candidates(predicted_px, gate_radius_px, detections_px, row_group, col_group)
+        ti, di = _box_candidates(predicted_px, gate_radius_px, detections_px, row_group, col_group)
     nu = detections_px[di] - predicted_px[ti]
     d2 = np.einsum("ki,kij,kj->k", nu, S_inv[ti], nu)
     ok = d2 < gate_chi2
     return ti[ok], di[ok], d2[ok]
+
+
+def _box_candidates(predicted_px, radius, detections_px, row_group, col_group):
+    """Pairs whose detection lies in each row's gate box (|du|, |dv| <= radius), per group.
+
+    A sweep on u: detections sorted by u, each row's u-interval found by binary search,
+    then the v test on the few in the interval — O((R + C) log C + candidates), exact.
+    """
+    out_t, out_d = [], []
+    for g in np.unique(col_group):
+        cols = np.flatnonzero(col_group == g)
+        rows = np.flatnonzero((row_group == g) & np.isfinite(radius))
+        if rows.size == 0:
+            continue
+        det, pred, r = detections_px[cols], predicted_px[rows], radius[rows]
+        order = np.argsort(det[:, 0], kind="stable")
+        u_sorted = det[order, 0]
+        lo = np.searchsorted(u_sorted, pred[:, 0] - r, side="left")
+        hi = np.searchsorted(u_sorted, pred[:, 0] + r, side="right")
+        counts = hi - lo
+        total = int(counts.sum())
+        if total == 0:
+            continue
+        row_of = np.repeat(np.arange(rows.size), counts)
+        start = np.repeat(lo - (np.cumsum(counts) - counts), counts)
+        cand = order[start + np.arange(total)]
+        ok = np.abs(det[cand, 1] - pred[row_of, 1]) <= r[row_of]
+        out_t.append(rows[row_of[ok]])
+        out_d.append(cols[cand[ok]])
+    if not out_t:
+        e = np.zeros(0, dtype=np.int64)
+        return e, e.copy()
+    return np.concatenate(out_t), np.concatenate(out_d)
 
 
 def _tree_candidates(predicted_px, radius, detections_px, row_group, col_group, k_max: int = 6):

@@ -36,7 +36,8 @@ from tracker.views import LeftoverMatcher
 
 _VISIBLE_MARGIN_PX = 20.0  # predictions this far outside the image may still match a detection
 _MIN_DEPTH_M = 0.05
-_GHOST_STREAK_FRAMES = 3  # frames short of a view before a two-view track's detections are pooled
+_GHOST_STREAK_FRAMES = 3
+_SPLIT_STREAK_FRAMES = 2  # frames with one view before a track may be merged with another  # frames short of a view before a two-view track's detections are pooled
 
 
 class MultiDroneTracker:
@@ -217,7 +218,7 @@ class MultiDroneTracker:
         self._merged_var = self._merged_blob_variance(ri, di, mr, md, uv, N, dets_px.shape[0], [v for v, _ in seen])
         return track_dets, projections
 
-    def _merged_blob_variance(self, ri, di, mr, md, uv, N: int, n_dets: int, views: list[int]) -> np.ndarray:
+    def _merged_blob_variance(self, ri, di, mr, md, uv, N: int, n_dets: int, views: list[int]) -> np.ndarray | None:
         """(N, V) extra pixel variance for detections that may be two drones merged into one blob.
 
         When a detection a track got also lies in the gate of another track that got
@@ -226,9 +227,9 @@ class MultiDroneTracker:
         (the other track simply coasts in that view) — this keeps crossing tracks from
         bending toward each other and swapping.
         """
+        if mr.size == 0 or ri.size == mr.size:
+            return None  # no detection was wanted by a track that went without: nothing merged
         extra = np.zeros((N, len(self._cameras)))
-        if mr.size == 0:
-            return extra
         owner = np.full(n_dets, -1, dtype=np.int64)
         owner[md] = mr
         got = np.zeros(uv.shape[0], bool)
@@ -259,7 +260,8 @@ class MultiDroneTracker:
         cams = [v for v in range(V) if got[:, v].any()]
         ideal_by_view = {v: ideal for v, _, ideal in views}
         z = np.zeros((rows.size, 2 * len(cams)))
-        valid = np.repeat(got[np.ix_(rows, cams)], 2, axis=1)
+        got_rc = got[rows][:, cams]
+        valid = None if got_rc.all() else np.repeat(got_rc, 2, axis=1)  # None: every entry present
         for k, v in enumerate(cams):
             hit = got[rows, v]
             z[hit, 2 * k:2 * k + 2] = ideal_by_view[v][track_dets[rows[hit], v]]
@@ -279,7 +281,7 @@ class MultiDroneTracker:
             # One view does not observe range: a model that fits the bearings by accelerating
             # in depth must not gain weight from it (it would run the range away), so
             # single-view updates leave the mode probabilities at their prediction.
-            stereo = valid.sum(axis=1) >= 4
+            stereo = got_rc.sum(axis=1) >= 2
             mu[rows] = np.where(stereo[:, None], imm.mode_probabilities(tr.mode_probs[rows], loglik), tr.mode_probs[rows])
             xc, Pc = imm.combine(mx[rows], mP[rows], mu[rows])
             x[rows], P[rows] = xc[:, :6], Pc[:, :6, :6]
@@ -289,7 +291,7 @@ class MultiDroneTracker:
             x[rows], P[rows], nis[rows] = kalman.iterated_update(
                 x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations)
             self._tracks = self._tracks.with_(x=x, P=P)
-        dof[rows] = valid.sum(axis=1)
+        dof[rows] = 2 * got_rc.sum(axis=1)
         return nis, dof, masks
 
     def _merge_split_views(self, track_dets: np.ndarray, views, projections) -> "_SplitMerge":
@@ -306,7 +308,11 @@ class MultiDroneTracker:
         """
         N, V = track_dets.shape
         got = track_dets >= 0
-        single = got.sum(axis=1) == 1
+        single_now = got.sum(axis=1) == 1
+        streak = np.where(single_now, self._tracks.single_streak + 1, 0)
+        self._tracks = self._tracks.with_(single_streak=streak)
+        # A ghost's lost view stays lost; a real drone's miss rarely lasts two frames.
+        single = single_now & (streak >= _SPLIT_STREAK_FRAMES)
         merge = _SplitMerge(update_dets=track_dets, rows=[], pairs=[], positions=[], covariances=[],
                             delete=np.zeros(N, bool), partner=np.full(N, -1))
         if N < 2 or single.sum() < 2:
@@ -420,9 +426,10 @@ class MultiDroneTracker:
 
     def _implausible(self, tr: TrackTable) -> np.ndarray:
         """(N,) tracks moving faster than a drone can, or gone beyond the admissible range."""
-        speed = np.linalg.norm(tr.x[:, 3:6], axis=1)
-        rng = np.linalg.norm(tr.x[:, :3] - self._matcher.centre, axis=1)
-        return (speed > self.config.max_speed_mps) | (rng > self.config.max_range_m)
+        v = tr.x[:, 3:6]
+        d = tr.x[:, :3] - self._matcher.centre
+        return (np.einsum("ij,ij->i", v, v) > self.config.max_speed_mps**2) | \
+            (np.einsum("ij,ij->i", d, d) > self.config.max_range_m**2)
 
     def _retire_stale(self, frame: int, t: float, events: list[TrackEvent]) -> None:
         """Retire tracks unobserved for longer than their coast limit *before* association, so
@@ -592,6 +599,7 @@ class MultiDroneTracker:
         born = TrackTable(ids=ids, x=x, P=P, status=np.full(n, TrackStatus.TENTATIVE, np.int8),
                           born_s=np.full(n, t), last_update_s=np.full(n, t), hits=np.ones(n, np.int64),
                           n_frames=np.ones(n, np.int64), short_streak=np.zeros(n, np.int64),
+                          single_streak=np.zeros(n, np.int64),
                           **self._new_models(x, P))
         self._tracks = self._tracks.concat(born)
         for k in range(n):
@@ -715,4 +723,4 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 
 def _popcount(values: np.ndarray) -> np.ndarray:
-    return np.bitwise_count(values.astype(np.int64)).astype(np.int64)
+    return np.bitwise_count(values)
