@@ -805,13 +805,13 @@ class TracksWriter:
         keep = np.flatnonzero(result.reported())
         keep = keep[np.argsort(result.track_ids[keep], kind="stable")]
         status = np.asarray(result.status)[keep]
-        if np.any((status != TrackStatus.CONFIRMED) & (status != TrackStatus.COASTING)):
+        if np.any((status != int(TrackStatus.CONFIRMED)) & (status != int(TrackStatus.COASTING))):
             raise ValueError(f"unknown track status values {np.unique(status).tolist()}")
         n = keep.size
         states = np.asarray(result.states)[keep]
         cols = [[result.frame] * n, [float(result.time_s)] * n, np.asarray(result.track_ids)[keep].tolist()]
         cols += states.T.tolist()
-        cols.append(np.where(status == TrackStatus.CONFIRMED, "confirmed", "coasting").tolist())
+        cols.append(np.where(status == int(TrackStatus.CONFIRMED), "confirmed", "coasting").tolist())
         if self.with_covariance:
             P = np.asarray(result.covariances)[keep]
             cols += [P[:, r, c].tolist() for r, c in _COVARIANCE_INDEX]

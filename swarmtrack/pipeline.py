@@ -151,7 +151,7 @@ def collect_tracks(results: Iterable[FrameResult]) -> dict[str, np.ndarray]:
         cols["track_id"].append(r.track_ids[keep])
         cols["position"].append(r.states[keep, :3])
         cols["velocity"].append(r.states[keep, 3:])
-        cols["status"].append(np.where(r.status[keep] == TrackStatus.CONFIRMED, "confirmed", "coasting"))
+        cols["status"].append(np.where(r.status[keep] == int(TrackStatus.CONFIRMED), "confirmed", "coasting"))
         cols["covariance"].append(r.covariances[keep, :3, :3])
     empty = {"position": (0, 3), "velocity": (0, 3), "covariance": (0, 3, 3)}
     return {k: (np.concatenate(v) if v else np.zeros(empty.get(k, (0,)))) for k, v in cols.items()}

@@ -126,8 +126,8 @@ def track_rgba(track_ids: np.ndarray, status: np.ndarray) -> np.ndarray:
     rgb = track_rgb(track_ids).astype(np.float64)
     status = np.asarray(status)
     grey = rgb.mean(axis=1, keepdims=True)
-    coast = status == TrackStatus.COASTING
-    tent = status == TrackStatus.TENTATIVE
+    coast = status == int(TrackStatus.COASTING)
+    tent = status == int(TrackStatus.TENTATIVE)
     rgb[coast] = 0.45 * rgb[coast] + 0.55 * grey[coast]
     rgb[tent] = 0.55 * rgb[tent]
     alpha = np.where(tent, 110, np.where(coast, 170, 255))

@@ -122,7 +122,7 @@ def smoothed_tracks(collector: SmoothingCollector, *, accel_std_mps2: float) -> 
     return {
         "frame": cols["frame"][order][out_order], "time_s": cols["time_s"][order][out_order],
         "track_id": ids[out_order], "position": x[:, :3], "velocity": x[:, 3:],
-        "status": np.where(status == TrackStatus.CONFIRMED, "confirmed", "coasting"),
+        "status": np.where(status == int(TrackStatus.CONFIRMED), "confirmed", "coasting"),
         "covariance": P[:, :3, :3], "state_covariance": P,
     }
 

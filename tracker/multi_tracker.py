@@ -36,6 +36,9 @@ from tracker.views import LeftoverMatcher
 
 _VISIBLE_MARGIN_PX = 20.0  # predictions this far outside the image may still match a detection
 _MIN_DEPTH_M = 0.05
+# Plain ints: comparing an int8 array with an IntEnum member goes through Python's enum
+# machinery and costs ~10 µs a time in the per-frame loop.
+_TENTATIVE, _CONFIRMED, _COASTING = int(TrackStatus.TENTATIVE), int(TrackStatus.CONFIRMED), int(TrackStatus.COASTING)
 _GHOST_STREAK_FRAMES = 3
 _SPLIT_STREAK_FRAMES = 2  # frames with one view before a track may be merged with another  # frames short of a view before a two-view track's detections are pooled
 
@@ -207,7 +210,7 @@ class MultiDroneTracker:
         ri, di, d2 = gate_pairs_mahalanobis(uv, S_inv, radius, dets_px, gate_chi2=self._gate2,
                                             row_group=row_view, col_group=det_view)
         # Confirmed tracks outbid tentative ones: a penalty of one gate width.
-        tentative = np.tile(tr.status == TrackStatus.TENTATIVE, len(seen))
+        tentative = np.tile(tr.status == _TENTATIVE, len(seen))
         cost = d2 + logdet[ri] + self._gate2 * tentative[ri]
         miss = 2.0 * self._gate2 + (float(logdet[inside].max()) if np.any(inside) else 0.0) + 1.0
         mr, md = assign(ri, di, cost, miss_cost=miss, shape=(uv.shape[0], dets_px.shape[0]))
@@ -390,15 +393,15 @@ class MultiDroneTracker:
         n_frames = tr.n_frames + 1
         last = np.where(updated, t, tr.last_update_s)
         status = tr.status.copy()
-        tentative = status == TrackStatus.TENTATIVE
+        tentative = status == _TENTATIVE
         confirm = tentative & (_popcount(hits) >= cfg.confirm_hits)
         since = t - last
         confirm &= ~force_delete
         drop_tentative = tentative & ~confirm & ~force_delete & ((n_frames >= cfg.confirm_window) | (since > cfg.tentative_max_coast_secs))
-        was_confirmed = status == TrackStatus.CONFIRMED
+        was_confirmed = status == _CONFIRMED
         confirmed_like = ~tentative | confirm
-        status[confirmed_like & updated] = TrackStatus.CONFIRMED
-        status[confirmed_like & ~updated] = TrackStatus.COASTING
+        status[confirmed_like & updated] = _CONFIRMED
+        status[confirmed_like & ~updated] = _COASTING
         retire = confirmed_like & (since > cfg.max_coast_secs) & ~force_delete
         implausible = ~force_delete & self._implausible(tr)
         for i in np.flatnonzero(implausible):
@@ -438,7 +441,7 @@ class MultiDroneTracker:
         if len(tr) == 0:
             return
         since = t - tr.last_update_s
-        tentative = tr.status == TrackStatus.TENTATIVE
+        tentative = tr.status == _TENTATIVE
         stale_confirmed = ~tentative & (since > self.config.max_coast_secs)
         stale_tentative = tentative & (since > self.config.tentative_max_coast_secs)
         if not (stale_confirmed.any() or stale_tentative.any()):
@@ -538,7 +541,7 @@ class MultiDroneTracker:
         is_alive[alive] = True
         self._tracks = self._tracks.with_(short_streak=streak[alive])
         # A real drone misses one camera now and then; a ghost lacks its third view for good.
-        return is_alive & short & (streak >= _GHOST_STREAK_FRAMES) & (self._pre_status == TrackStatus.CONFIRMED)
+        return is_alive & short & (streak >= _GHOST_STREAK_FRAMES) & (self._pre_status == _CONFIRMED)
 
     @staticmethod
     def _owner_of(idx: np.ndarray, owner_col: np.ndarray, assigned_col: np.ndarray) -> np.ndarray:
@@ -596,7 +599,7 @@ class MultiDroneTracker:
         P = np.zeros((n, 6, 6))
         P[:, :3, :3] = cov
         P[:, 3:, 3:] = np.eye(3) * self.config.init_speed_std_mps**2
-        born = TrackTable(ids=ids, x=x, P=P, status=np.full(n, TrackStatus.TENTATIVE, np.int8),
+        born = TrackTable(ids=ids, x=x, P=P, status=np.full(n, _TENTATIVE, np.int8),
                           born_s=np.full(n, t), last_update_s=np.full(n, t), hits=np.ones(n, np.int64),
                           n_frames=np.ones(n, np.int64), short_streak=np.zeros(n, np.int64),
                           single_streak=np.zeros(n, np.int64),

@@ -116,4 +116,4 @@ class FrameResult:
 
     def reported(self) -> np.ndarray:
         """Boolean mask of the tracks that go into tracks.csv (confirmed or coasting)."""
-        return self.status != TrackStatus.TENTATIVE
+        return self.status != int(TrackStatus.TENTATIVE)
