@@ -48,6 +48,7 @@ METRICS: dict[str, str] = {
     "speed": "speed (m/s)",
     "altitude": "altitude z (m)",
     "nis": "NIS (normalised innovation squared)",
+    "maneuver": "P(manoeuvre) (IMM, --motion imm)",
 }
 
 

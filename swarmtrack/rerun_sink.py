@@ -22,6 +22,7 @@ The entity tree and the default layout are in ``swarmtrack.rerun_blueprint``.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import os
 import pickle
@@ -279,6 +280,7 @@ class _TrackRows:
     states: np.ndarray  # (R, 6)
     cov_pos: np.ndarray  # (R, 3, 3) m^2
     nis: np.ndarray  # (R,)
+    p_maneuver: np.ndarray  # (R,) IMM probability of the manoeuvre (CA) model; NaN without an IMM
 
     @staticmethod
     def of(result: FrameResult) -> _TrackRows:
@@ -286,13 +288,19 @@ class _TrackRows:
         ids = np.array(result.track_ids, dtype=np.int64).reshape(-1)
         states = np.array(result.states, dtype=np.float64).reshape(-1, 6)
         cov = np.array(np.asarray(result.covariances, dtype=np.float64).reshape(-1, 6, 6)[:, POS, POS])
-        return _TrackRows(ids, np.array(result.status, dtype=np.int64).reshape(-1), states, cov, np.array(result.nis, dtype=np.float64).reshape(-1))
+        modes = getattr(result, "mode_probs", None)
+        p_man = (np.array(modes[:, -1], dtype=np.float64) if modes is not None and np.ndim(modes) == 2 and modes.shape[1]
+                 else np.full(ids.size, np.nan))
+        return _TrackRows(ids, np.array(result.status, dtype=np.int64).reshape(-1), states, cov,
+                          np.array(result.nis, dtype=np.float64).reshape(-1), p_man)
 
     @staticmethod
     def concat(parts: list[_TrackRows]) -> _TrackRows:
         if not parts:
-            return _TrackRows(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 6)), np.zeros((0, 3, 3)), np.zeros(0))
-        return _TrackRows(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("ids", "status", "states", "cov_pos", "nis")))
+            return _TrackRows(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 6)), np.zeros((0, 3, 3)), np.zeros(0),
+                              np.zeros(0))
+        return _TrackRows(*(np.concatenate([getattr(p, f) for p in parts])
+                            for f in ("ids", "status", "states", "cov_pos", "nis", "p_maneuver")))
 
 
 @dataclass(frozen=True)
@@ -375,13 +383,15 @@ def track_fields(rows: _TrackRows, *, velocity_arrow_secs: float) -> dict[str, t
 
 
 def series_values(rows: _TrackRows, rig_center_world: np.ndarray) -> dict[str, np.ndarray]:
-    """The plotted metrics per row: range from the rig centre (m), speed (m/s), z (m), NIS."""
+    """The plotted metrics per row: range from the rig centre (m), speed (m/s), z (m), NIS, and
+    with ``--motion imm`` the probability of the manoeuvre model."""
     pos, vel = rows.states[:, POS], rows.states[:, VEL]
     return {
         "range": np.linalg.norm(pos - rig_center_world, axis=1),
         "speed": np.linalg.norm(vel, axis=1),
         "altitude": pos[:, 2].copy(),
         "nis": rows.nis,
+        "maneuver": rows.p_maneuver,
     }
 
 
@@ -757,7 +767,8 @@ class RerunSink:
 # --------------------------------------------------------------------------- background worker
 
 _WORKER_START_SECS = 60.0
-_PIPE_BYTES = 1 << 20  # slack between caller and worker before the caller waits
+_PIPE_BYTES = 1 << 20  # OS pipe buffer asked for
+_BACKLOG_BYTES = 256 << 20  # messages queued in the caller before it waits for the worker
 _WORKER_CODE = "from swarmtrack.rerun_sink import _worker_main; _worker_main()"
 
 
@@ -779,6 +790,8 @@ class _Worker:
         self._to_worker, self._from_worker = self._process.stdin, self._process.stdout
         _widen_pipe(self._to_worker)
         self._closed = False
+        self._pending: collections.deque[bytes] = collections.deque()
+        self._pending_bytes = 0
         self.send(("init", rig, options))
         kind, value = self._reply(_WORKER_START_SECS)
         if kind != "ready":
@@ -787,12 +800,28 @@ class _Worker:
         self.url: str | None = value
 
     def send(self, message: tuple[Any, ...]) -> None:
+        """Queue one message; write what the pipe takes now without waiting.
+
+        A worker that falls behind (a flat-out offline run) makes messages wait here, in
+        this process, rather than stall the tracker on a full pipe; only past
+        ``_BACKLOG_BYTES`` does the caller wait for the worker.
+        """
         if self._closed:
             raise RuntimeError("log_frame called after close()")
         data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        self._pending.append(len(data).to_bytes(8, "little") + data)
+        self._pending_bytes += len(data) + 8
+        self._drain(block=self._pending_bytes > _BACKLOG_BYTES or message[0] != "frame")
+
+    def _drain(self, *, block: bool) -> None:
         try:
-            self._to_worker.write(len(data).to_bytes(8, "little") + data)
-            self._to_worker.flush()
+            while self._pending:
+                if not block and not select.select([], [self._to_worker], [], 0)[1]:
+                    return
+                chunk = self._pending.popleft()
+                self._pending_bytes -= len(chunk)
+                self._to_worker.write(chunk)
+                self._to_worker.flush()
         except (BrokenPipeError, OSError) as err:
             raise RuntimeError(f"the Rerun worker exited (code {self._process.poll()}); see its stderr") from err
 
