@@ -1,5 +1,8 @@
 """Gating and optimal assignment (Hungarian) on sparse candidate pairs.
 
+Gating finds the candidate pairs with a sweep on the image u coordinate (sort + binary
+search), so a 1000-drone frame never compares every track with every detection.
+
 The assignment step is total: empty sides, NaN/inf costs and rows with no admissible
 column are handled here, before ``scipy.optimize.linear_sum_assignment`` sees them. Large
 problems are never solved densely: pairs whose row and column have no other candidate are
@@ -14,7 +17,6 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 _DENSE_LIMIT = 4096  # entries; smaller leftover problems are solved as one matrix
 _SMALL_DENSE = 1024  # entries; whole problems this small skip the sparse bookkeeping
@@ -210,38 +212,6 @@ def _box_candidates(predicted_px, radius, detections_px, row_group, col_group):
         ok = np.abs(det[cand, 1] - pred[row_of, 1]) <= r[row_of]
         out_t.append(rows[row_of[ok]])
         out_d.append(cols[cand[ok]])
-    if not out_t:
-        e = np.zeros(0, dtype=np.int64)
-        return e, e.copy()
-    return np.concatenate(out_t), np.concatenate(out_d)
-
-
-def _tree_candidates(predicted_px, radius, detections_px, row_group, col_group, k_max: int = 6):
-    """Pairs within each row's radius, from one k-d tree per group of detections.
-
-    Uses the ``k_max`` nearest detections of each row (one vectorised query); rows whose
-    ``k_max``-th neighbour is still inside the gate are queried again for all of them.
-    """
-    out_t, out_d = [], []
-    for g in np.unique(col_group):
-        cols = np.flatnonzero(col_group == g)
-        rows = np.flatnonzero((row_group == g) & np.isfinite(radius))
-        if rows.size == 0:
-            continue
-        k = min(k_max, cols.size)
-        dist, nn = cKDTree(detections_px[cols]).query(predicted_px[rows], k=k, distance_upper_bound=float(radius[rows].max()))
-        dist, nn = dist.reshape(rows.size, k), nn.reshape(rows.size, k)
-        hit = dist <= radius[rows][:, None]
-        crowded = hit[:, -1] if k == k_max else np.zeros(rows.size, bool)
-        ri, ki = np.nonzero(hit & ~crowded[:, None])
-        out_t.append(rows[ri])
-        out_d.append(cols[nn[ri, ki]])
-        if crowded.any():  # more than k_max in the gate: take them all, exactly
-            crowd_rows = rows[crowded]
-            hits = cKDTree(detections_px[cols]).query_ball_point(predicted_px[crowd_rows], radius[crowd_rows])
-            counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
-            out_t.append(np.repeat(crowd_rows, counts))
-            out_d.append(cols[np.fromiter((j for h in hits for j in h), dtype=np.int64, count=int(counts.sum()))])
     if not out_t:
         e = np.zeros(0, dtype=np.int64)
         return e, e.copy()

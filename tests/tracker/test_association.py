@@ -203,7 +203,7 @@ def as_dict(ti, di, d2) -> dict[tuple[int, int], float]:
 
 
 @pytest.mark.parametrize("n_groups", [1, 3])
-def test_tree_gating_equals_dense_gating(n_groups: int, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_sweep_gating_equals_dense_gating(n_groups: int, monkeypatch: pytest.MonkeyPatch) -> None:
     gate = 13.8
     rng = np.random.default_rng(17 + n_groups)
     T, D = 120, 90
@@ -212,14 +212,14 @@ def test_tree_gating_equals_dense_gating(n_groups: int, monkeypatch: pytest.Monk
     groups = dict(row_group=rg, col_group=cg) if n_groups > 1 else {}
     if n_groups == 1:
         rg, cg = np.zeros(T, int), np.zeros(D, int)
-    tree = as_dict(*gate_pairs_mahalanobis(pred, S_inv, radius, dets, gate_chi2=gate, **groups))
+    sweep = as_dict(*gate_pairs_mahalanobis(pred, S_inv, radius, dets, gate_chi2=gate, **groups))
     monkeypatch.setattr(association, "_DENSE_LIMIT", 10**9)
     dense = as_dict(*gate_pairs_mahalanobis(pred, S_inv, radius, dets, gate_chi2=gate, **groups))
     expected = brute_force_gate(pred, S_inv, radius, dets, gate, rg, cg)
     assert len(expected) > 20  # the gates caught something
-    assert tree.keys() == dense.keys() == expected.keys()
+    assert sweep.keys() == dense.keys() == expected.keys()
     for key, d2 in expected.items():
-        assert tree[key] == pytest.approx(d2, rel=1e-12)
+        assert sweep[key] == pytest.approx(d2, rel=1e-12)
         assert dense[key] == pytest.approx(d2, rel=1e-12)
 
 
@@ -232,7 +232,7 @@ def test_gating_with_an_empty_side_is_empty(T: int, D: int) -> None:
     assert ti.dtype == di.dtype == np.int64
 
 
-@pytest.mark.parametrize("T", [3, 100])  # dense and tree paths
+@pytest.mark.parametrize("T", [3, 100])  # dense and sweep paths
 def test_gating_excludes_rows_with_a_non_finite_radius(T: int) -> None:
     predicted = np.zeros((T, 2))
     detections = np.zeros((60, 2))  # every detection sits exactly on every prediction
