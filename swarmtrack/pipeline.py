@@ -85,7 +85,9 @@ def track_frames(
     """Run the tracker over ``frames``; write each result (``writer.write_frame``), log it to
     ``sinks`` (viewers, streams) and hand it to ``observers`` (``add(result)``, e.g. a smoother)."""
     start = time.perf_counter()
-    wants_points = any(getattr(s, "wants_measurements", True) for s in sinks)
+    # Sinks triangulate their own display points from the assignments (rerun_sink), so the
+    # tracker does no work for them unless one asks.
+    wants_points = any(getattr(s, "wants_measurements", False) for s in sinks)
     tracker = MultiDroneTracker(rig, config, report_measurements=wants_points)
     tracker_secs = 0.0
     n_frames = 0

@@ -30,7 +30,7 @@ import select
 import subprocess
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
@@ -382,6 +382,36 @@ def track_fields(rows: _TrackRows, *, velocity_arrow_secs: float) -> dict[str, t
     }
 
 
+def display_measurements(rig: Any, detections: FrameDetections, result: FrameResult) -> np.ndarray:
+    """(K, 3) float32 points triangulated from the detections each track got in two or more
+    views this frame (world frame, m): the grey "measurements" of the 3D view."""
+    from geometry.triangulation import triangulate
+
+    names = list(rig.names)
+    ids_all, views_all, px_all = [], [], []
+    for name, view in detections.views.items():
+        ids = result.assignments.get(name)
+        if ids is None or len(view) == 0:
+            continue
+        got = np.flatnonzero(np.asarray(ids) >= 0)
+        if got.size:
+            v = names.index(name)
+            ids_all.append(np.asarray(ids)[got])
+            views_all.append(np.full(got.size, v))
+            px_all.append(rig.cameras[v].undistort(view.centers_px[got]))
+    if not ids_all:
+        return np.zeros((0, 3), np.float32)
+    track_ids, row = np.unique(np.concatenate(ids_all), return_inverse=True)
+    view_of = np.concatenate(views_all)
+    pixels = np.full((track_ids.size, len(names), 2), np.nan)
+    pixels[row, view_of] = np.concatenate(px_all)
+    multi = np.isfinite(pixels[..., 0]).sum(axis=1) >= 2
+    if not multi.any():
+        return np.zeros((0, 3), np.float32)
+    X = triangulate(np.stack([c.projection for c in rig.cameras]), pixels[multi], refine_iters=1)
+    return X[np.all(np.isfinite(X), axis=1)].astype(np.float32)
+
+
 def series_values(rows: _TrackRows, rig_center_world: np.ndarray) -> dict[str, np.ndarray]:
     """The plotted metrics per row: range from the rig centre (m), speed (m/s), z (m), NIS, and
     with ``--motion imm`` the probability of the manoeuvre model."""
@@ -511,7 +541,12 @@ class RerunLogger:
         Live, the frame is logged at once unless ``defer`` (then at the next ``flush``);
         offline, everything waits for ``close``.
         """
-        self.log_copy(_FrameCopy.of(detections, result), defer=defer)
+        copy = _FrameCopy.of(detections, result)
+        if copy.measurements.shape[0] == 0:
+            # The tracker does not triangulate for display (that would be work done for the
+            # viewer in the tracking loop); the points are made here, from the assignments.
+            copy = replace(copy, measurements=display_measurements(self.rig, detections, result))
+        self.log_copy(copy, defer=defer)
 
     def log_copy(self, copy: _FrameCopy, *, defer: bool = False) -> None:
         """``log_frame`` for what ``_FrameCopy.of`` kept of a frame."""
