@@ -18,6 +18,7 @@ Per frame (time from the frame's timestamp, never its index):
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import lru_cache
 from typing import Iterable, Iterator
 
 import numpy as np
@@ -139,8 +140,7 @@ class MultiDroneTracker:
             if self._imm is not None:
                 self._tracks = self._predict_imm(self._tracks, dt)
             else:
-                F = cv_transition(dt)
-                Q = cv_process_noise(dt, self.config.accel_std_mps2)
+                F, Q = _cv_models(dt, self.config.accel_std_mps2)
                 x, P = kalman.predict(self._tracks.x, self._tracks.P, F, Q)
                 self._tracks = self._tracks.with_(x=x, P=P)
         self._time, self._frame = t, frame
@@ -711,6 +711,15 @@ def _inverse_2x2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _in_image(uv: np.ndarray, width: int, height: int, margin: float) -> np.ndarray:
     return (uv[:, 0] >= -margin) & (uv[:, 0] <= width + margin) & (uv[:, 1] >= -margin) & (uv[:, 1] <= height + margin)
+
+
+@lru_cache(maxsize=64)
+def _cv_models(dt_secs: float, accel_std_mps2: float) -> tuple[np.ndarray, np.ndarray]:
+    """F and Q of one step, cached: frame intervals repeat (a fixed-rate camera)."""
+    F, Q = cv_transition(dt_secs), cv_process_noise(dt_secs, accel_std_mps2)
+    F.setflags(write=False)
+    Q.setflags(write=False)
+    return F, Q
 
 
 def _set_rows(a: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
