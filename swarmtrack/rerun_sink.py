@@ -29,6 +29,7 @@ import pickle
 import select
 import subprocess
 import sys
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -767,6 +768,8 @@ class RerunSink:
         if self.background:
             self._worker = _Worker(rig, options)
             self.url = self._worker.url
+            self._batch: list = []
+            self._last_send_s = 0.0
         else:
             self._logger = RerunLogger(rig, **options)
             self.url = self._logger.url
@@ -774,13 +777,25 @@ class RerunSink:
     def log_frame(self, detections: FrameDetections, result: FrameResult) -> None:
         """Record one frame; reads its inputs only."""
         if self._worker is not None:
-            self._worker.send(("frame", detections, result))  # pickling as is beats copying first
+            # Frames go to the worker in batches at most ~30 times a second of wall time: a
+            # viewer needs no more, and fewer wake-ups leave the cores to the tracker.
+            self._batch.append((detections, result))
+            now = time.monotonic()
+            if now - self._last_send_s >= _SEND_INTERVAL_S:
+                self._flush_batch(now)
         elif self._logger is not None:
             self._logger.log_frame(detections, result)
+
+    def _flush_batch(self, now: float) -> None:
+        if self._batch:
+            batch, self._batch = self._batch, []
+            self._worker.send(("frames", batch))  # pickling as is beats copying first
+        self._last_send_s = now
 
     def log_image(self, camera: str, frame: int, time_s: float, image: np.ndarray | bytes, *, color_model: Any = None) -> None:
         """Log one camera image (see ``RerunLogger.log_image``)."""
         if self._worker is not None:
+            self._flush_batch(time.monotonic())  # keep images behind their frames
             self._worker.send(("image", camera, frame, time_s, image, color_model))
         elif self._logger is not None:
             self._logger.log_image(camera, frame, time_s, image, color_model=color_model)
@@ -788,6 +803,7 @@ class RerunSink:
     def close(self) -> None:
         """Flush everything; for a file, it is complete when this returns."""
         if self._worker is not None:
+            self._flush_batch(time.monotonic())
             self._worker.close(wait=self.mode != "serve")
         elif self._logger is not None:
             self._logger.close()
@@ -803,6 +819,7 @@ class RerunSink:
 
 _WORKER_START_SECS = 60.0
 _PIPE_BYTES = 1 << 20  # OS pipe buffer asked for
+_SEND_INTERVAL_S = 1.0 / 30.0  # live: frames reach the worker in batches this often
 _BACKLOG_BYTES = 256 << 20  # messages queued in the caller before it waits for the worker
 _WORKER_CODE = "from swarmtrack.rerun_sink import _worker_main; _worker_main()"
 
@@ -931,6 +948,10 @@ def _worker_main() -> None:
     per-frame ``log`` calls, a backlog of several with ``send_columns`` (several times
     cheaper per frame), so the worker catches up instead of holding the tracker back.
     """
+    with contextlib.suppress(OSError, AttributeError):
+        # The viewer stream must not take CPU from tracking: on a small machine Rerun's
+        # encoder threads would otherwise compete with the tracker for the same cores.
+        os.nice(19)
     replies = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)  # anything printed goes to stderr; stdout carries only the replies
     inbox = _MessageReader(sys.stdin.fileno())
@@ -967,6 +988,9 @@ def _handle(logger: RerunLogger, message: tuple[Any, ...]) -> bool:
     """Apply one message (frames are deferred to the next flush); False on close."""
     if message[0] == "frame":
         logger.log_frame(message[1], message[2], defer=True)
+    elif message[0] == "frames":
+        for detections, result in message[1]:
+            logger.log_frame(detections, result, defer=True)
     elif message[0] == "image":
         logger.log_image(*message[1:5], color_model=message[5])
     else:
