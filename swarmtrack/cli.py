@@ -160,6 +160,7 @@ def _add_tracker_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--max-coast", type=float, help="seconds a confirmed track may go unobserved (default 1)")
     g.add_argument("--confirm", type=_m_of_n, metavar="M/N", help="confirmation: M stereo hits in the first N frames (default 3/5)")
     g.add_argument("--reacquire", type=float, help="seconds a lost track stays re-acquirable (default 5)")
+    g.add_argument("--max-speed", type=float, help="tracks faster than this (m/s) are deleted as implausible (default 60)")
     g.add_argument("--min-range", type=float, help="new tracks closer than this (m) are rejected")
     g.add_argument("--max-range", type=float, help="new tracks farther than this (m) are rejected")
 
@@ -282,7 +283,7 @@ def _tracker_config(args: argparse.Namespace, *, default_sigma: float | None = N
     if sigma is not None:
         kw["pixel_sigma_px"] = sigma
     for arg, key in (("accel_std", "accel_std_mps2"), ("max_coast", "max_coast_secs"), ("reacquire", "reacquire_secs"),
-                     ("min_range", "min_range_m"), ("max_range", "max_range_m")):
+                     ("min_range", "min_range_m"), ("max_range", "max_range_m"), ("max_speed", "max_speed_mps")):
         if getattr(args, arg) is not None:
             kw[key] = getattr(args, arg)
     if args.confirm is not None:

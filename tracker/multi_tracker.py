@@ -61,6 +61,7 @@ class MultiDroneTracker:
         self._gate3 = cfg.gate_chi2(3)
         self._gate6 = cfg.gate_chi2(6)
         self._R_px = np.eye(2) * cfg.pixel_sigma_px**2
+        self._projector = _RigProjector(self._cameras)
         self._matcher = LeftoverMatcher(
             self._cameras, pixel_sigma_px=cfg.pixel_sigma_px, gate_sigmas=cfg.epipolar_gate_sigmas,
             min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m, size_ratio_sigma=cfg.size_ratio_sigma,
@@ -189,17 +190,17 @@ class MultiDroneTracker:
             return track_dets, projections
         # All images at once: rows are (view, track) pairs, columns all detections of the frame.
         P_pos = tr.P[:, :3, :3]
-        uv_rows, J_rows, S_rows, inside_rows = [], [], [], []
-        for v, _ in seen:
-            cam = self._cameras[v]
-            uv, J, depth = cam.project_ideal_jacobian(tr.x[:, :3])
-            uv_rows.append(uv)
-            J_rows.append(J)
-            S_rows.append(J @ P_pos @ np.swapaxes(J, 1, 2))
-            inside_rows.append((depth > _MIN_DEPTH_M) & _in_image(uv, cam.width, cam.height, _VISIBLE_MARGIN_PX))
-        uv = np.concatenate(uv_rows)
-        S_inv, logdet, lam_max = _inverse_2x2(np.concatenate(S_rows) + self._R_px)
-        inside = np.concatenate(inside_rows)
+        seen_views = [v for v, _ in seen]
+        uv_v, J_v, depth_v = self._projector.project(seen_views, tr.x[:, :3])  # (V', N, ...)
+        uv = uv_v.reshape(-1, 2)
+        J_all = J_v.reshape(-1, 2, 3)
+        S_all = J_all @ np.tile(P_pos, (len(seen), 1, 1)) @ np.swapaxes(J_all, 1, 2)
+        S_inv, logdet, lam_max = _inverse_2x2(S_all + self._R_px)
+        size = self._projector.size[seen_views]  # (V', 2) width, height
+        inside_v = (depth_v > _MIN_DEPTH_M) & (uv_v[..., 0] >= -_VISIBLE_MARGIN_PX) & (uv_v[..., 1] >= -_VISIBLE_MARGIN_PX) \
+            & (uv_v[..., 0] <= size[:, None, 0] + _VISIBLE_MARGIN_PX) & (uv_v[..., 1] <= size[:, None, 1] + _VISIBLE_MARGIN_PX)
+        inside = inside_v.reshape(-1)
+        uv_rows, J_rows, inside_rows = list(uv_v), list(J_v), list(inside_v)
         for k, (v, _) in enumerate(seen):
             projections[v] = (uv_rows[k], J_rows[k], inside_rows[k])
         radius = np.where(inside, np.sqrt(self._gate2 * lam_max), np.nan)
@@ -711,6 +712,30 @@ def _inverse_2x2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _in_image(uv: np.ndarray, width: int, height: int, margin: float) -> np.ndarray:
     return (uv[:, 0] >= -margin) & (uv[:, 0] <= width + margin) & (uv[:, 1] >= -margin) & (uv[:, 1] <= height + margin)
+
+
+class _RigProjector:
+    """Projection of many points into several cameras in one batched operation.
+
+    Same math as ``Camera.project_ideal_jacobian`` (ideal pixels ``K (R X + t)`` and
+    ``d(px)/dX = (K[:2] R - px R[2]) / z``), stacked over the rig so a frame costs one
+    call instead of one per camera.
+    """
+
+    def __init__(self, cameras) -> None:
+        self.M = np.stack([c.projection[:, :3] for c in cameras])  # (V, 3, 3) = K R
+        self.p4 = np.stack([c.projection[:, 3] for c in cameras])  # (V, 3) = K t
+        self.R3 = np.stack([c.R[2] for c in cameras])  # (V, 3)
+        self.size = np.array([[c.width, c.height] for c in cameras], dtype=float)
+
+    def project(self, views: list[int], points_world: np.ndarray):
+        """(V', N, 2) ideal px, (V', N, 2, 3) Jacobians, (V', N) depths for ``views``."""
+        M, p4, R3 = self.M[views], self.p4[views], self.R3[views]
+        p = np.einsum("vij,nj->vni", M, points_world) + p4[:, None, :]
+        z = p[..., 2]
+        uv = p[..., :2] / z[..., None]
+        J = (M[:, None, :2, :] - uv[..., :, None] * R3[:, None, None, :]) / z[..., None, None]
+        return uv, J, z
 
 
 @lru_cache(maxsize=64)

@@ -172,3 +172,19 @@ def test_covariances_stay_symmetric_positive_definite():
         assert np.allclose(P, np.swapaxes(P, 1, 2), atol=1e-12)
         if P.shape[0]:
             assert np.linalg.eigvalsh(P).min() > 0
+
+
+def test_rig_projector_matches_each_camera():
+    """The batched projection used for association equals Camera.project_ideal_jacobian."""
+    from geometry.builders import look_at_camera
+    from geometry.rig import Rig
+    from tracker.multi_tracker import _RigProjector
+
+    cams = [look_at_camera(f"c{i}", p, (0.0, 30.0, 2.0), focal_px=f, width=1280, height=720)
+            for i, (p, f) in enumerate([((-4, 0, 0), 900.0), ((5, 1, 2), 1100.0), ((0, -2, 6), 1400.0)])]
+    rig = Rig(tuple(cams))
+    pts = np.random.default_rng(8).uniform([-10, 10, -3], [10, 60, 8], (25, 3))
+    uv, J, z = _RigProjector(rig.cameras).project([2, 0], pts)
+    for k, v in enumerate([2, 0]):
+        uv_c, J_c, z_c = rig.cameras[v].project_ideal_jacobian(pts)
+        assert np.allclose(uv[k], uv_c, atol=1e-9) and np.allclose(J[k], J_c, atol=1e-12) and np.allclose(z[k], z_c)
