@@ -405,17 +405,21 @@ class MultiDroneTracker:
         status[confirmed_like & ~updated] = _COASTING
         retire = confirmed_like & (since > cfg.max_coast_secs) & ~force_delete
         implausible = ~force_delete & self._implausible(tr)
-        for i in np.flatnonzero(implausible):
-            events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted",
-                                     f"implausible: faster than {cfg.max_speed_mps:g} m/s or beyond {cfg.max_range_m:g} m"))
-        force_delete = force_delete | implausible
-        retire &= ~implausible
-        drop_tentative &= ~implausible
-        for i in np.flatnonzero(was_confirmed & ~updated & ~retire):
-            events.append(TrackEvent(t, frame, int(tr.ids[i]), "coasting", "no detection in any camera"))
-        for i in np.flatnonzero(drop_tentative):
-            why = "not confirmed in time" if since[i] <= cfg.tentative_max_coast_secs else "lost before confirmation"
-            events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted", why))
+        if implausible.any():
+            for i in np.flatnonzero(implausible):
+                events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted",
+                                         f"implausible: faster than {cfg.max_speed_mps:g} m/s or beyond {cfg.max_range_m:g} m"))
+            force_delete = force_delete | implausible
+            retire &= ~implausible
+            drop_tentative &= ~implausible
+        started_coasting = was_confirmed & ~updated & ~retire
+        if started_coasting.any():
+            for i in np.flatnonzero(started_coasting):
+                events.append(TrackEvent(t, frame, int(tr.ids[i]), "coasting", "no detection in any camera"))
+        if drop_tentative.any():
+            for i in np.flatnonzero(drop_tentative):
+                why = "not confirmed in time" if since[i] <= cfg.tentative_max_coast_secs else "lost before confirmation"
+                events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted", why))
         tr = tr.with_(status=status, hits=hits, n_frames=n_frames, last_update_s=last)
         if retire.any():
             self._retire(tr.select(retire), t, frame, events)
@@ -560,8 +564,9 @@ class MultiDroneTracker:
         removed = np.zeros(len(self._tracks), bool)
         ideal_by_view = {v: ideal for v, _, ideal in views}
         left_px = [None if idx is None else ideal_by_view[v][idx] for v, idx in enumerate(leftovers)]
-        sizes = {v: np.sqrt(np.prod(dets.sizes_px, axis=1)) for v, dets, _ in views}
-        left_sizes = [None if idx is None else sizes[v][idx] for v, idx in enumerate(leftovers)]
+        sizes = {v: dets.sizes_px for v, dets, _ in views}
+        left_sizes = [None if idx is None else np.sqrt(sizes[v][idx, 0] * sizes[v][idx, 1])
+                      for v, idx in enumerate(leftovers)]
         cand = self._matcher.match(left_px, left_sizes)
         K = cand.positions_world.shape[0]
         if K == 0:
