@@ -41,7 +41,8 @@ _MIN_DEPTH_M = 0.05
 # machinery and costs ~10 µs a time in the per-frame loop.
 _TENTATIVE, _CONFIRMED, _COASTING = int(TrackStatus.TENTATIVE), int(TrackStatus.CONFIRMED), int(TrackStatus.COASTING)
 _GHOST_STREAK_FRAMES = 3
-_SPLIT_STREAK_FRAMES = 2  # frames with one view before a track may be merged with another  # frames short of a view before a two-view track's detections are pooled
+_SPLIT_STREAK_FRAMES = 2
+_IEKF_YOUNG_FRAMES = 15  # tracks younger than this get the iterated update  # frames with one view before a track may be merged with another  # frames short of a view before a two-view track's detections are pooled
 
 
 class MultiDroneTracker:
@@ -292,8 +293,11 @@ class MultiDroneTracker:
             nis[rows] = np.sum(tr.mode_probs[rows] * nis_m, axis=1)  # prediction-weighted NIS
             self._tracks = tr.with_(x=x, P=P, model_x=mx, model_P=mP, mode_probs=mu)
         else:
+            # Relinearising only pays while a track is young (its range still uncertain).
+            young = bool((self._tracks.n_frames[rows] < _IEKF_YOUNG_FRAMES).any())
             x[rows], P[rows], nis[rows] = kalman.iterated_update(
-                x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations)
+                x[rows], P[rows], z, measure, R, valid=valid, first=first,
+                iterations=self.config.iekf_iterations if young else 1)
             self._tracks = self._tracks.with_(x=x, P=P)
         dof[rows] = 2 * got_rc.sum(axis=1)
         return nis, dof, masks
