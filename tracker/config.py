@@ -39,6 +39,9 @@ class TrackerConfig:
         of each other's epipolar line.
     size_ratio_sigma : relative std of detection box sizes, for the stereo size cue
         (0 turns the cue off).
+    min_drone_size_m, max_drone_size_m : size range of the objects tracked (m); a new
+        stereo pair whose boxes imply an object far outside it (beyond the box-noise
+        allowance) is a wrong pairing and starts no track. The default fits small UAS.
     max_speed_mps : a track faster than this is implausible for a drone and is deleted
         (a range runaway when only one camera sees it, or a bad initialisation).
     motion : ``"cv"`` (constant velocity, white-noise acceleration) or ``"imm"`` (an
@@ -62,6 +65,8 @@ class TrackerConfig:
     iekf_iterations: int = 2
     epipolar_gate_sigmas: float = 4.0
     size_ratio_sigma: float = 0.3
+    min_drone_size_m: float = 0.1
+    max_drone_size_m: float = 1.0
     max_speed_mps: float = 60.0
     motion: str = "cv"
     imm: ImmConfig = field(default_factory=lambda: ImmConfig(ca_jerk_psd_m2s5=50.0))
@@ -103,6 +108,9 @@ class TrackerConfig:
         for name in ("tentative_max_coast_secs", "reacquire_secs", "min_range_m", "size_ratio_sigma"):
             if getattr(self, name) < 0:
                 raise InputError(f"tracker config {name}: must be >= 0, got {getattr(self, name)}")
+        if not 0 <= self.min_drone_size_m < self.max_drone_size_m:
+            raise InputError(f"tracker config min_drone_size_m/max_drone_size_m: need 0 <= min < max, got "
+                             f"{self.min_drone_size_m}/{self.max_drone_size_m}")
         if self.min_range_m >= self.max_range_m:
             raise InputError(f"tracker config min_range_m: must be < max_range_m ({self.max_range_m}), got {self.min_range_m}")
 

@@ -40,9 +40,8 @@ _MIN_DEPTH_M = 0.05
 # Plain ints: comparing an int8 array with an IntEnum member goes through Python's enum
 # machinery and costs ~10 µs a time in the per-frame loop.
 _TENTATIVE, _CONFIRMED, _COASTING = int(TrackStatus.TENTATIVE), int(TrackStatus.CONFIRMED), int(TrackStatus.COASTING)
-_GHOST_STREAK_FRAMES = 3
-_SPLIT_STREAK_FRAMES = 2
-_IEKF_YOUNG_FRAMES = 15  # tracks younger than this get the iterated update  # frames with one view before a track may be merged with another  # frames short of a view before a two-view track's detections are pooled
+_GHOST_STREAK_FRAMES = 3  # frames short of a view before a two-view track's detections are pooled
+_SPLIT_STREAK_FRAMES = 2  # frames with one view before a track may be merged with another
 
 
 class MultiDroneTracker:
@@ -66,6 +65,7 @@ class MultiDroneTracker:
         self._matcher = LeftoverMatcher(
             self._cameras, pixel_sigma_px=cfg.pixel_sigma_px, gate_sigmas=cfg.epipolar_gate_sigmas,
             min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m, size_ratio_sigma=cfg.size_ratio_sigma,
+            size_range_m=(cfg.min_drone_size_m, cfg.max_drone_size_m),
         )
         self._imm = replace(cfg.imm, cv_accel_std_mps2=cfg.accel_std_mps2) if cfg.motion == "imm" else None
         self._tracks = TrackTable.empty(cfg.n_models)
@@ -293,11 +293,8 @@ class MultiDroneTracker:
             nis[rows] = np.sum(tr.mode_probs[rows] * nis_m, axis=1)  # prediction-weighted NIS
             self._tracks = tr.with_(x=x, P=P, model_x=mx, model_P=mP, mode_probs=mu)
         else:
-            # Relinearising only pays while a track is young (its range still uncertain).
-            young = bool((self._tracks.n_frames[rows] < _IEKF_YOUNG_FRAMES).any())
             x[rows], P[rows], nis[rows] = kalman.iterated_update(
-                x[rows], P[rows], z, measure, R, valid=valid, first=first,
-                iterations=self.config.iekf_iterations if young else 1)
+                x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations)
             self._tracks = self._tracks.with_(x=x, P=P)
         dof[rows] = 2 * got_rc.sum(axis=1)
         return nis, dof, masks

@@ -47,12 +47,14 @@ class LeftoverMatcher:
         min_range_m: float,
         max_range_m: float,
         size_ratio_sigma: float = 0.0,
+        size_range_m: tuple[float, float] = (0.0, float("inf")),
     ) -> None:
         self._cameras = tuple(cameras)
         self._projections = np.stack([c.projection for c in cameras])
         self.pairs = [(a, b, fundamental_matrix(cameras[a], cameras[b])) for a, b in combinations(range(len(cameras)), 2)]
         self._sigma = pixel_sigma_px
         self._size_sigma = size_ratio_sigma
+        self._size_range_m = (float(size_range_m[0]), float(size_range_m[1]))
         self._epi_gate_sigmas = gate_sigmas
         self._epi_gate_px = gate_sigmas * pixel_sigma_px * np.sqrt(2.0)
         # Third views are gated on the Mahalanobis distance of the reprojection (2 dof).
@@ -146,6 +148,9 @@ class LeftoverMatcher:
         ok = self._admissible(X, (a, b))
         ra, rb, X = ra[ok], rb[ok], X[ok]
         cost = (dist[ra, rb] / self._sigma) ** 2
+        if sa is not None and sb is not None:
+            plausible = self._plausible_size(X, a, b, sa[ra], sb[rb])
+            ra, rb, X, cost = ra[plausible], rb[plausible], X[plausible], cost[plausible]
         if sa is not None and sb is not None and self._size_sigma > 0:
             size_cost = self._size_cost(X, a, b, sa[ra], sb[rb])
             keep = size_cost < self._epi_gate_sigmas**2
@@ -215,6 +220,23 @@ class LeftoverMatcher:
             rows = np.flatnonzero(missing & np.all(np.isfinite(X), axis=1))
             keep[rows] &= ~cam.is_visible(X[rows], margin_px=5.0)
         return keep
+
+    def _plausible_size(self, X: np.ndarray, a: int, b: int, size_a: np.ndarray, size_b: np.ndarray) -> np.ndarray:
+        """(K,) False where the boxes at the triangulated depth imply an object outside the
+        drone size range (by more than the box-noise allowance): a pairing of two drones
+        at different ranges usually lands far too near (tiny) or far too far (huge).
+        Boxes of unknown size (0) pass."""
+        lo, hi = self._size_range_m
+        out = np.ones(X.shape[0], bool)
+        for v, size in ((a, size_a), (b, size_b)):
+            cam = self._cameras[v]
+            known = size > 0
+            if not known.any():
+                continue
+            implied = size * (X @ cam.R[2] + cam.t[2]) / cam.focal_px  # m
+            slack = (1.0 + 2.0 * self._size_sigma) * (1.0 + 1.0 / np.maximum(size, 1.0))  # noise + 1 px
+            out &= ~known | ((implied >= lo / slack) & (implied <= hi * slack))
+        return out
 
     def _size_cost(self, X: np.ndarray, a: int, b: int, size_a: np.ndarray, size_b: np.ndarray) -> np.ndarray:
         """Squared normalised mismatch of ``ln(size_a/size_b)`` against ``ln(depth_b/depth_a)``.
