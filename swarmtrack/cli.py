@@ -160,6 +160,9 @@ def _add_tracker_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--max-coast", type=float, help="seconds a confirmed track may go unobserved (default 1)")
     g.add_argument("--confirm", type=_m_of_n, metavar="M/N", help="confirmation: M stereo hits in the first N frames (default 3/5)")
     g.add_argument("--reacquire", type=float, help="seconds a lost track stays re-acquirable (default 5)")
+    g.add_argument("--drone-size", type=_pair, metavar="MIN,MAX",
+                   help="size range of the drones, m; stereo pairs implying sizes far outside start no track "
+                        "(default 0.1,1.0)")
     g.add_argument("--max-speed", type=float, help="tracks faster than this (m/s) are deleted as implausible (default 60)")
     g.add_argument("--min-range", type=float, help="new tracks closer than this (m) are rejected")
     g.add_argument("--max-range", type=float, help="new tracks farther than this (m) are rejected")
@@ -290,6 +293,8 @@ def _tracker_config(args: argparse.Namespace, *, default_sigma: float | None = N
         kw["confirm_hits"], kw["confirm_window"] = args.confirm
     if args.motion is not None:
         kw["motion"] = args.motion
+    if args.drone_size is not None:
+        kw["min_drone_size_m"], kw["max_drone_size_m"] = args.drone_size
     return TrackerConfig(**kw)
 
 
