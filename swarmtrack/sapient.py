@@ -102,6 +102,9 @@ def enu_to_geodetic(points_m: np.ndarray, origin: GeodeticOrigin) -> np.ndarray:
 # ----------------------------------------------------------------------------- identifiers
 
 
+_COASTING, _TENTATIVE = int(TrackStatus.COASTING), int(TrackStatus.TENTATIVE)
+
+
 def ulid_string(value: int) -> str:
     """The 26-character Crockford base-32 text of a 128-bit ULID value.
 
@@ -221,15 +224,18 @@ class SapientEncoder:
         score = threat_score.tolist() if threat_score is not None else None
         std_text = [",".join(f"{v:.4f}" for v in row) for row in sigma[:, :3].tolist()]
         ahead_ns = stamp_ns + int(round(self.prediction_s * 1e9))
+        stamp_s, stamp_rem = divmod(stamp_ns, 1_000_000_000)
+        ahead_s, ahead_rem = divmod(ahead_ns, 1_000_000_000)
         for k, tid in enumerate(ids):
             msg = SapientMessage(node_id=self.node_id)
-            msg.timestamp.FromNanoseconds(stamp_ns)
+            msg.timestamp.seconds, msg.timestamp.nanos = stamp_s, stamp_rem  # = FromNanoseconds, cheaper
             report = msg.detection_report
             self._fill_report(report, tid, status[k], stamp_ns)
             _fill_location(report.location, here[k])
             _fill_velocity(report.enu_velocity, velocity[k])
             _fill_location(report.prediction_location.location, ahead[k])
-            report.prediction_location.predicted_timestamp.FromNanoseconds(ahead_ns)
+            stamp = report.prediction_location.predicted_timestamp
+            stamp.seconds, stamp.nanos = ahead_s, ahead_rem
             if q is not None:
                 report.detection_confidence = q[k]
             if score is not None:
@@ -247,9 +253,9 @@ class SapientEncoder:
         self._reports += 1
         report.report_id = make_ulid(stamp_ns // 1_000_000, (self._report_salt << 32) | (self._reports & 0xFFFFFFFF))
         report.object_id = self.object_id(track_id)
-        if status == TrackStatus.COASTING:
+        if status == _COASTING:
             report.state = "coasting"
-        elif status == TrackStatus.TENTATIVE:
+        elif status == _TENTATIVE:
             report.state = "tentative"
         report.classification.add(type=CLASSIFICATION)
         report.track_info.add(type="track_id", value=str(track_id))

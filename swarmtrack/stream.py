@@ -152,7 +152,7 @@ class MessageBuilder:
         since = result.time_since_update_s[rows].tolist()
         masks = result.camera_masks[rows].tolist()
         q = quality.tolist()
-        return [{"id": ids[k], "status": STATUS_NAMES[TrackStatus(status[k])], "position_m": pos[k],
+        return [{"id": ids[k], "status": _STATUS_TEXT[status[k]], "position_m": pos[k],
                  "velocity_mps": vel[k], "position_cov_m2": cov[k], "age_s": age[k],
                  "time_since_update_s": since[k], "cameras": self._camera_names(masks[k]), "quality": q[k]}
                 for k in range(len(ids))]
@@ -161,6 +161,9 @@ class MessageBuilder:
         if mask not in self._cameras:
             self._cameras[mask] = [n for b, n in enumerate(self.rig_names) if mask >> b & 1]
         return list(self._cameras[mask])
+
+
+_STATUS_TEXT = {int(k): v for k, v in STATUS_NAMES.items()}  # plain ints: no enum call per track
 
 
 def _attach_threat(tracks: list[dict], a: threat.ThreatAssessment) -> None:
