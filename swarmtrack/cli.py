@@ -344,7 +344,22 @@ def _cmd_track(args: argparse.Namespace) -> int:
           f"{stats.track_ids} tracks, {stats.rows_written} rows -> {args.out}", file=out)
     if args.rrd:
         print(f"recording: {args.rrd}  (open with: rerun {args.rrd})", file=out)
+    if args.serve:
+        _keep_serving(sinks, out)
     return 0
+
+
+def _keep_serving(sinks, out) -> None:
+    """--serve: the viewer server lives in this process; keep it up until Ctrl-C."""
+    import time
+
+    urls = [getattr(s, "url", None) for s in sinks if getattr(s, "url", None)]
+    print(f"serving the recording at {', '.join(urls) or 'the Rerun server'}; press Ctrl-C to stop", file=out)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        print("stopped serving", file=out)
 
 
 def _open_streams(args: argparse.Namespace, rig, config) -> list:

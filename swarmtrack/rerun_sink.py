@@ -490,7 +490,10 @@ class RerunLogger:
         if self.mode == "file" and self.path is not None:
             self.rec.save(self.path, default_blueprint=blueprint)
         elif self.mode == "serve":
-            self.url = self.rec.serve_grpc(default_blueprint=blueprint)
+            grpc_url = self.rec.serve_grpc(default_blueprint=blueprint)
+            # and the web viewer, so a browser on this machine needs nothing installed
+            rr.serve_web_viewer(web_port=_WEB_PORT, open_browser=False, connect_to=grpc_url)
+            self.url = f"http://127.0.0.1:{_WEB_PORT}/?url={grpc_url}  (or: rerun --connect {grpc_url})"
         elif self.path is None and self.mode == "spawn":
             self.rec.spawn(default_blueprint=blueprint)
         elif self.path is None:
@@ -819,6 +822,7 @@ class RerunSink:
 
 _WORKER_START_SECS = 60.0
 _PIPE_BYTES = 1 << 20  # OS pipe buffer asked for
+_WEB_PORT = 9090  # --serve: the web viewer's port on localhost
 _SEND_INTERVAL_S = 1.0 / 30.0  # live: frames reach the worker in batches this often
 _BACKLOG_BYTES = 256 << 20  # messages queued in the caller before it waits for the worker
 _WORKER_CODE = "from swarmtrack.rerun_sink import _worker_main; _worker_main()"
@@ -948,6 +952,9 @@ def _worker_main() -> None:
     per-frame ``log`` calls, a backlog of several with ``send_columns`` (several times
     cheaper per frame), so the worker catches up instead of holding the tracker back.
     """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes the pipe
     with contextlib.suppress(OSError, AttributeError):
         # The viewer stream must not take CPU from tracking: on a small machine Rerun's
         # encoder threads would otherwise compete with the tracker for the same cores.
