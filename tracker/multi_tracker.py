@@ -114,7 +114,7 @@ class MultiDroneTracker:
         else:
             free = assigned
         leftovers = self._leftovers(views, free)
-        contested = [None if idx is None else self._owner_of(idx, owner[:, v], assigned[:, v])
+        contested = [None if idx is None or not holders.any() else self._owner_of(idx, owner[:, v], assigned[:, v])
                      for v, idx in enumerate(leftovers)]
         candidates, n_new, removed = self._spawn(frame.frame, t, leftovers, contested, views, events, assignments)
         keep_rows = ~removed
@@ -447,6 +447,8 @@ class MultiDroneTracker:
         if len(tr) == 0:
             return
         since = t - tr.last_update_s
+        if since.max() <= min(self.config.max_coast_secs, self.config.tentative_max_coast_secs):
+            return
         tentative = tr.status == _TENTATIVE
         stale_confirmed = ~tentative & (since > self.config.max_coast_secs)
         stale_tentative = tentative & (since > self.config.tentative_max_coast_secs)
