@@ -19,6 +19,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 _DENSE_LIMIT = 4096  # entries; smaller leftover problems are solved as one matrix
+_IDS = np.arange(_DENSE_LIMIT, dtype=np.int64)  # shared 0..n-1 index arrays for small problems
+_IDS.setflags(write=False)
 _SMALL_DENSE = 1024  # entries; whole problems this small skip the sparse bookkeeping
 
 
@@ -64,9 +66,9 @@ def assign(
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty.copy()
     if shape is not None and shape[0] * shape[1] <= _SMALL_DENSE:
-        r, c = _solve_dense(rows, cols, gains, shape[0], shape[1], np.arange(shape[0]), np.arange(shape[1]))
-        order = np.argsort(r, kind="stable")
-        return r[order].astype(np.int64), c[order].astype(np.int64)
+        r, c = _solve_dense(rows, cols, gains, shape[0], shape[1], _IDS[: shape[0]] if shape[0] <= _IDS.size
+                            else np.arange(shape[0]), _IDS[: shape[1]] if shape[1] <= _IDS.size else np.arange(shape[1]))
+        return r, c  # linear_sum_assignment returns rows in increasing order
     # Rows and columns with a single candidate that is also the other side's single one.
     _, row_inv, row_deg = np.unique(rows, return_inverse=True, return_counts=True)
     _, col_inv, col_deg = np.unique(cols, return_inverse=True, return_counts=True)

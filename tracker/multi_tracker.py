@@ -195,7 +195,7 @@ class MultiDroneTracker:
         uv_v, J_v, depth_v = self._projector.project(seen_views, tr.x[:, :3])  # (V', N, ...)
         uv = uv_v.reshape(-1, 2)
         J_all = J_v.reshape(-1, 2, 3)
-        S_all = J_all @ np.tile(P_pos, (len(seen), 1, 1)) @ np.swapaxes(J_all, 1, 2)
+        S_all = (J_v @ P_pos[None] @ np.swapaxes(J_v, -1, -2)).reshape(-1, 2, 2)
         S_inv, logdet, lam_max = _inverse_2x2(S_all + self._R_px)
         size = self._projector.size[seen_views]  # (V', 2) width, height
         inside_v = (depth_v > _MIN_DEPTH_M) & (uv_v[..., 0] >= -_VISIBLE_MARGIN_PX) & (uv_v[..., 1] >= -_VISIBLE_MARGIN_PX) \
@@ -207,14 +207,16 @@ class MultiDroneTracker:
         radius = np.where(inside, np.sqrt(self._gate2 * lam_max), np.nan)
         dets_px = np.concatenate([ideal for _, ideal in seen])
         det_view = np.repeat(np.arange(len(seen)), [len(ideal) for _, ideal in seen])
-        det_offset = np.concatenate([[0], np.cumsum([len(ideal) for _, ideal in seen])])
+        det_offset = [0]
+        for _, ideal in seen:
+            det_offset.append(det_offset[-1] + len(ideal))
         row_view = np.repeat(np.arange(len(seen)), N)
         ri, di, d2 = gate_pairs_mahalanobis(uv, S_inv, radius, dets_px, gate_chi2=self._gate2,
                                             row_group=row_view, col_group=det_view)
         # Confirmed tracks outbid tentative ones: a penalty of one gate width.
-        tentative = np.tile(tr.status == _TENTATIVE, len(seen))
-        cost = d2 + logdet[ri] + self._gate2 * tentative[ri]
-        miss = 2.0 * self._gate2 + (float(logdet[inside].max()) if np.any(inside) else 0.0) + 1.0
+        cost = d2 + logdet[ri] + self._gate2 * (tr.status[ri % N] == _TENTATIVE)
+        # any constant above every admissible cost; rows outside the image have no pairs anyway
+        miss = 2.0 * self._gate2 + float(np.max(logdet, initial=0.0, where=np.isfinite(logdet))) + 1.0
         mr, md = assign(ri, di, cost, miss_cost=miss, shape=(uv.shape[0], dets_px.shape[0]))
         view_local = mr // N
         for k, (v, _) in enumerate(seen):
