@@ -275,7 +275,7 @@ class MultiDroneTracker:
         first = (np.concatenate([projections[v][0][rows] for v in cams], axis=1),
                  np.concatenate([projections[v][1][rows] for v in cams], axis=1))
         measure = _stacked_projection([self._cameras[v] for v in cams])
-        R = np.eye(2 * len(cams)) * self.config.pixel_sigma_px**2
+        R = _pixel_noise(2 * len(cams), self.config.pixel_sigma_px)
         extra = self._merged_var[np.ix_(rows, cams)] if self._merged_var is not None else None
         if extra is not None and np.any(extra > 0):
             R = R + np.repeat(extra, 2, axis=1)[:, :, None] * np.eye(2 * len(cams))
@@ -439,8 +439,7 @@ class MultiDroneTracker:
         """(N,) tracks moving faster than a drone can, or gone beyond the admissible range."""
         v = tr.x[:, 3:6]
         d = tr.x[:, :3] - self._matcher.centre
-        return (np.einsum("ij,ij->i", v, v) > self.config.max_speed_mps**2) | \
-            (np.einsum("ij,ij->i", d, d) > self.config.max_range_m**2)
+        return ((v * v).sum(axis=1) > self.config.max_speed_mps**2) | ((d * d).sum(axis=1) > self.config.max_range_m**2)
 
     def _retire_stale(self, frame: int, t: float, events: list[TrackEvent]) -> None:
         """Retire tracks unobserved for longer than their coast limit *before* association, so
@@ -746,6 +745,14 @@ class _RigProjector:
         uv = p[..., :2] / z[..., None]
         J = (M[:, None, :2, :] - uv[..., :, None] * R3[:, None, None, :]) / z[..., None, None]
         return uv, J, z
+
+
+@lru_cache(maxsize=16)
+def _pixel_noise(m: int, sigma_px: float) -> np.ndarray:
+    """R = σ² I (m, m), read-only and shared."""
+    R = np.eye(m) * sigma_px**2
+    R.setflags(write=False)
+    return R
 
 
 @lru_cache(maxsize=64)

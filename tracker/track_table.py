@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from copy import copy
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -59,7 +58,7 @@ class TrackTable:
 
     def with_(self, **changes: np.ndarray) -> "TrackTable":
         """A new table with some columns replaced (columns are never mutated in place)."""
-        new = copy(self)
-        for name, value in changes.items():
-            object.__setattr__(new, name, value)
+        new = object.__new__(TrackTable)
+        new.__dict__.update(self.__dict__)  # a shallow copy without copy.copy's protocol overhead
+        new.__dict__.update(changes)
         return new
