@@ -70,9 +70,12 @@ def assign(
                             else np.arange(shape[0]), _IDS[: shape[1]] if shape[1] <= _IDS.size else np.arange(shape[1]))
         return r, c  # linear_sum_assignment returns rows in increasing order
     # Rows and columns with a single candidate that is also the other side's single one.
-    _, row_inv, row_deg = np.unique(rows, return_inverse=True, return_counts=True)
-    _, col_inv, col_deg = np.unique(cols, return_inverse=True, return_counts=True)
-    lone = (row_deg[row_inv] == 1) & (col_deg[col_inv] == 1)
+    if shape is not None:  # indices are bounded: degree by counting, no sort
+        lone = (np.bincount(rows, minlength=shape[0])[rows] == 1) & (np.bincount(cols, minlength=shape[1])[cols] == 1)
+    else:
+        _, row_inv, row_deg = np.unique(rows, return_inverse=True, return_counts=True)
+        _, col_inv, col_deg = np.unique(cols, return_inverse=True, return_counts=True)
+        lone = (row_deg[row_inv] == 1) & (col_deg[col_inv] == 1)
     out_r, out_c = [rows[lone]], [cols[lone]]
     rows, cols, gains = rows[~lone], cols[~lone], gains[~lone]
     if rows.size:
@@ -188,33 +191,28 @@ def gate_pairs_mahalanobis(
 
 
 def _box_candidates(predicted_px, radius, detections_px, row_group, col_group):
-    """Pairs whose detection lies in each row's gate box (|du|, |dv| <= radius), per group.
+    """Pairs whose detection lies in each row's gate box (|du|, |dv| <= radius), within groups.
 
-    A sweep on u: detections sorted by u, each row's u-interval found by binary search,
-    then the v test on the few in the interval — O((R + C) log C + candidates), exact.
+    One sweep on u for all groups at once (each group shifted far along u so no box
+    reaches into another): detections sorted by u, each row's u-interval found by binary
+    search, then the v test on the few inside — O((R + C) log C + candidates), exact.
     """
-    out_t, out_d = [], []
-    for g in np.unique(col_group):
-        cols = np.flatnonzero(col_group == g)
-        rows = np.flatnonzero((row_group == g) & np.isfinite(radius))
-        if rows.size == 0:
-            continue
-        det, pred, r = detections_px[cols], predicted_px[rows], radius[rows]
-        order = np.argsort(det[:, 0], kind="stable")
-        u_sorted = det[order, 0]
-        lo = np.searchsorted(u_sorted, pred[:, 0] - r, side="left")
-        hi = np.searchsorted(u_sorted, pred[:, 0] + r, side="right")
-        counts = hi - lo
-        total = int(counts.sum())
-        if total == 0:
-            continue
-        row_of = np.repeat(np.arange(rows.size), counts)
-        start = np.repeat(lo - (np.cumsum(counts) - counts), counts)
-        cand = order[start + np.arange(total)]
-        ok = np.abs(det[cand, 1] - pred[row_of, 1]) <= r[row_of]
-        out_t.append(rows[row_of[ok]])
-        out_d.append(cols[cand[ok]])
-    if not out_t:
-        e = np.zeros(0, dtype=np.int64)
+    rows = np.flatnonzero(np.isfinite(radius))
+    e = np.zeros(0, dtype=np.int64)
+    if rows.size == 0 or detections_px.shape[0] == 0:
         return e, e.copy()
-    return np.concatenate(out_t), np.concatenate(out_d)
+    pred, r = predicted_px[rows], radius[rows]
+    span = 4.0 * (np.abs(detections_px[:, 0]).max() + np.abs(pred[:, 0]).max() + r.max()) + 1.0
+    det_u = detections_px[:, 0] + col_group * span
+    order = np.argsort(det_u, kind="stable")
+    u_sorted = det_u[order]
+    centre = pred[:, 0] + row_group[rows] * span
+    lo = np.searchsorted(u_sorted, centre - r, side="left")
+    counts = np.searchsorted(u_sorted, centre + r, side="right") - lo
+    total = int(counts.sum())
+    if total == 0:
+        return e, e.copy()
+    row_of = np.repeat(np.arange(rows.size), counts)
+    cand = order[np.repeat(lo - (np.cumsum(counts) - counts), counts) + np.arange(total)]
+    ok = np.abs(detections_px[cand, 1] - pred[row_of, 1]) <= r[row_of]
+    return rows[row_of[ok]], cand[ok]
