@@ -37,9 +37,10 @@ from tracker.types import CameraDetections, FrameDetections  # noqa: E402
 
 # The light show is tracked as an operator would set it up: the show's range band is known
 # (new tracks outside 70-170 m are rejected; it kills far/near ghost pairings) and the
-# process noise matches formation moves (minimum-jerk transitions reach ~10 m/s^2).
-LIGHTSHOW_CONFIG = TrackerConfig(accel_std_mps2=10.0, min_range_m=70.0, max_range_m=170.0)
-LIGHTSHOW_FLAGS = ["--accel-std", "10", "--min-range", "70", "--max-range", "170"]
+# process noise matches formation moves (minimum-jerk transitions reach ~10 m/s^2), fixed
+# (the whole formation manoeuvres at once, so the per-track adaptive level buys nothing).
+LIGHTSHOW_CONFIG = TrackerConfig(accel_std_mps2=10.0, adaptive_max_scale=1.0, min_range_m=70.0, max_range_m=170.0)
+LIGHTSHOW_FLAGS = ["--accel-std", "10", "--adaptive-max", "1", "--min-range", "70", "--max-range", "170"]
 
 
 def run(name: str, seed: int, *, config: TrackerConfig | None = None, **overrides):

@@ -47,7 +47,9 @@ def run(name: str, seed: int, *, config_kw: dict | None = None, **overrides):
     """Simulate and track; returns (scenario, causal columns, smoothed columns, rig centre)."""
     s = build_scenario(name, seed=seed, **overrides)
     p = s.meta["params"]
-    config = TrackerConfig(pixel_sigma_px=p["pixel_sigma_px"], **(config_kw or {}))
+    # RTS needs the forward filter's own model: constant velocity with a fixed process noise
+    base = {"motion": "cv", "accel_std_mps2": 3.0, "adaptive_max_scale": 1.0}
+    config = TrackerConfig(pixel_sigma_px=p["pixel_sigma_px"], **{**base, **(config_kw or {})})
     tracker = MultiDroneTracker(s.rig, config)
     collector = SmoothingCollector()
     results = []
@@ -98,12 +100,19 @@ def bench_imm(seeds: list[int]) -> None:
                                                        and im.num_switches <= cv.num_switches, "RMSE <= 0.7 x CV, IDSW <= CV")),
                         ("swarm-50", lambda cv, im: (im.position_rmse_m <= 1.05 * cv.position_rmse_m, "RMSE <= 1.05 x CV"))):
         for seed in seeds:
+            # "CV alone": constant velocity with a fixed process noise (3 m/s^2); the IMM at its
+            # defaults. The default CV filter (its adaptive acceleration level) is shown too.
             s, c_cv, _, centre = run(name, seed)
-            _, c_imm, _, _ = run(name, seed, config_kw={"motion": "imm"})
+            _, c_imm, _, _ = run(name, seed, config_kw={"motion": "imm", "accel_std_mps2": None})
+            _, c_ad, _, _ = run(name, seed, config_kw={"accel_std_mps2": None,
+                                                        "adaptive_max_scale": TrackerConfig().adaptive_max_scale})
             cv, im = evaluate(s.truth, c_cv, origin_world=centre), evaluate(s.truth, c_imm, origin_world=centre)
+            ad = evaluate(s.truth, c_ad, origin_world=centre)
             ok, target = check(cv, im)
             row(f"{name} seed {seed}: RMSE CV -> IMM (IDSW CV -> IMM)",
                 f"{cv.position_rmse_m:.4f} -> {im.position_rmse_m:.4f} ({cv.num_switches}->{im.num_switches})", target, ok)
+            row(f"{name} seed {seed}: default adaptive CV, RMSE (IDSW)",
+                f"{ad.position_rmse_m:.4f} ({ad.num_switches})", "", None)
 
 
 def bench_report(minutes: float) -> None:

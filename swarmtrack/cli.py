@@ -71,7 +71,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-covariance", action="store_true", help="omit the position covariance columns")
     p.add_argument("--smooth", action="store_true",
                    help="offline: Rauch-Tung-Striebel smoothing of every track; tracks.csv is replaced at the end. "
-                        "The smoother's model is constant velocity, the default forward filter's")
+                        "The smoother's model is constant velocity with a fixed process noise, so the "
+                        "forward filter runs with --accel-std 3 --adaptive-max 1 unless given")
     _add_video_options(p)
     _add_tracker_options(p)
     _add_rerun_options(p)
@@ -156,7 +157,9 @@ def _add_tracker_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--motion", choices=("cv", "imm"), help="motion model: cv = constant velocity (default), "
                    "imm = interacting constant velocity + constant acceleration (manoeuvring drones)")
     g.add_argument("--accel-std", type=float, help="constant-velocity process noise: white acceleration std, m/s² "
-                   "(default 1 with imm, 3 with cv)")
+                   "when calm (default 1.5 with cv, adapting up to 5x on manoeuvres; 1 with imm)")
+    g.add_argument("--adaptive-max", type=float, help="cv: largest factor the adaptive acceleration level may reach "
+                   "(default 5; 1 = fixed process noise)")
     g.add_argument("--max-coast", type=float, help="seconds a confirmed track may go unobserved (default 1)")
     g.add_argument("--confirm", type=_m_of_n, metavar="M/N", help="confirmation: M stereo hits in the first N frames (default 3/5)")
     g.add_argument("--reacquire", type=float, help="seconds a lost track stays re-acquirable (default 5)")
@@ -286,7 +289,8 @@ def _tracker_config(args: argparse.Namespace, *, default_sigma: float | None = N
     if sigma is not None:
         kw["pixel_sigma_px"] = sigma
     for arg, key in (("accel_std", "accel_std_mps2"), ("max_coast", "max_coast_secs"), ("reacquire", "reacquire_secs"),
-                     ("min_range", "min_range_m"), ("max_range", "max_range_m"), ("max_speed", "max_speed_mps")):
+                     ("min_range", "min_range_m"), ("max_range", "max_range_m"), ("max_speed", "max_speed_mps"),
+                     ("adaptive_max", "adaptive_max_scale")):
         if getattr(args, arg) is not None:
             kw[key] = getattr(args, arg)
     if args.confirm is not None:
@@ -303,8 +307,14 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from swarmtrack.formats import TracksWriter, check_writable, read_detections
     from swarmtrack.pipeline import Progress, track_frames
 
-    if args.smooth and args.motion == "imm":
-        _warn("--smooth uses a constant-velocity RTS smoother; with --motion imm it is an approximation")
+    if args.smooth:
+        # RTS needs the forward filter's own model: constant velocity, fixed process noise
+        if args.motion == "imm":
+            _warn("--smooth uses a constant-velocity RTS smoother; with --motion imm it is an approximation")
+        if args.adaptive_max is None:
+            args.adaptive_max = 1.0
+        if args.accel_std is None:
+            args.accel_std = 3.0
     config = _tracker_config(args)
     rig = load_rig(args.rig)
     check_writable(args.out)

@@ -23,8 +23,8 @@ class TrackerConfig:
     ----------
     pixel_sigma_px : std of a detection centre per image axis (px).
     accel_std_mps2 : white-noise acceleration std per axis of the constant-velocity model
-        (m/s²); default 1.0 with the IMM (its constant-acceleration model takes the
-        manoeuvres) and 3.0 with the plain CV filter.
+        when calm (m/s², default 1.5 with CV, 1.0 with the IMM); manoeuvres are taken by the adaptive level below (CV)
+        or by the IMM's constant-acceleration model.
     gate_prob : probability mass inside the association gates (chi-square quantile).
     init_speed_std_mps : prior std of each velocity component of a new track (m/s).
     confirm_hits, confirm_window : a tentative track is confirmed after ``confirm_hits``
@@ -42,6 +42,10 @@ class TrackerConfig:
     min_drone_size_m, max_drone_size_m : size range of the objects tracked (m); a new
         stereo pair whose boxes imply an object far outside it (beyond the box-noise
         allowance) is a wrong pairing and starts no track. The default fits small UAS.
+    adaptive_max_scale, adaptive_nis_factor : with ``motion="cv"``, a track whose NIS
+        exceeds ``adaptive_nis_factor`` × its degrees of freedom raises its acceleration level
+        by 1.5× a frame, up to ``adaptive_max_scale`` × ``accel_std_mps2``, and lets it decay
+        back by 5 % a frame (1 turns this off).
     max_speed_mps : a track faster than this is implausible for a drone and is deleted
         (a range runaway when only one camera sees it, or a bad initialisation).
     motion : ``"cv"`` (constant velocity, white-noise acceleration) or ``"imm"`` (an
@@ -68,16 +72,19 @@ class TrackerConfig:
     min_drone_size_m: float = 0.1
     max_drone_size_m: float = 1.0
     max_speed_mps: float = 60.0
+    adaptive_max_scale: float = 5.0
+    adaptive_nis_factor: float = 2.0
     motion: str = "cv"
     imm: ImmConfig = field(default_factory=lambda: ImmConfig(ca_jerk_psd_m2s5=50.0))
 
     def __post_init__(self) -> None:
         positive = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "max_coast_secs", "max_speed_mps",
+                    "adaptive_nis_factor",
                     "max_range_m", "epipolar_gate_sigmas", "reacquire_max_dist_m")
         if self.motion not in ("cv", "imm"):
             raise InputError(f"tracker config motion: must be 'cv' or 'imm', got {self.motion!r}")
         if self.accel_std_mps2 is None:
-            object.__setattr__(self, "accel_std_mps2", 1.0 if self.motion == "imm" else 3.0)
+            object.__setattr__(self, "accel_std_mps2", 1.5 if self.motion == "cv" else 1.0)
         if not isinstance(self.imm, ImmConfig):
             raise InputError(f"tracker config imm: must be an ImmConfig, got {type(self.imm).__name__}")
         for f in fields(self):
@@ -108,6 +115,8 @@ class TrackerConfig:
         for name in ("tentative_max_coast_secs", "reacquire_secs", "min_range_m", "size_ratio_sigma"):
             if getattr(self, name) < 0:
                 raise InputError(f"tracker config {name}: must be >= 0, got {getattr(self, name)}")
+        if not self.adaptive_max_scale >= 1.0:
+            raise InputError(f"tracker config adaptive_max_scale: must be >= 1, got {self.adaptive_max_scale}")
         if not 0 <= self.min_drone_size_m < self.max_drone_size_m:
             raise InputError(f"tracker config min_drone_size_m/max_drone_size_m: need 0 <= min < max, got "
                              f"{self.min_drone_size_m}/{self.max_drone_size_m}")

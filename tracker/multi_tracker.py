@@ -143,6 +143,8 @@ class MultiDroneTracker:
                 self._tracks = self._predict_imm(self._tracks, dt)
             else:
                 F, Q = _cv_models(dt, self.config.accel_std_mps2)
+                if self.config.adaptive_max_scale > 1.0:
+                    Q = Q * (self._tracks.q_scale**2)[:, None, None]  # per-track manoeuvre level
                 x, P = kalman.predict(self._tracks.x, self._tracks.P, F, Q)
                 self._tracks = self._tracks.with_(x=x, P=P)
         self._time, self._frame = t, frame
@@ -299,7 +301,20 @@ class MultiDroneTracker:
                 x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations)
             self._tracks = self._tracks.with_(x=x, P=P)
         dof[rows] = 2 * got_rc.sum(axis=1)
+        if self._imm is None and self.config.adaptive_max_scale > 1.0:
+            self._adapt_process_noise(rows, nis[rows], dof[rows])
         return nis, dof, masks
+
+    def _adapt_process_noise(self, rows: np.ndarray, nis: np.ndarray, dof: np.ndarray) -> None:
+        """Adjustable process noise (Bar-Shalom, Li & Kirubarajan 2001, §11.2): a track whose
+        normalised innovation is well above its expectation is manoeuvring, so its white
+        acceleration level goes up (up to ``adaptive_max_scale`` × the base); calm frames let
+        it decay back to the base. One scalar per track keeps the filter a plain CV filter."""
+        cfg = self.config
+        q = self._tracks.q_scale.copy()
+        hot = nis > cfg.adaptive_nis_factor * dof
+        q[rows] = np.where(hot, np.minimum(q[rows] * 1.5, cfg.adaptive_max_scale), np.maximum(q[rows] * 0.95, 1.0))
+        self._tracks = self._tracks.with_(q_scale=q)
 
     def _merge_split_views(self, track_dets: np.ndarray, views, projections) -> "_SplitMerge":
         """Resolve pairs of tracks that each got one view of what is one drone.
@@ -612,7 +627,7 @@ class MultiDroneTracker:
         born = TrackTable(ids=ids, x=x, P=P, status=np.full(n, _TENTATIVE, np.int8),
                           born_s=np.full(n, t), last_update_s=np.full(n, t), hits=np.ones(n, np.int64),
                           n_frames=np.ones(n, np.int64), short_streak=np.zeros(n, np.int64),
-                          single_streak=np.zeros(n, np.int64),
+                          single_streak=np.zeros(n, np.int64), q_scale=np.ones(n),
                           **self._new_models(x, P))
         self._tracks = self._tracks.concat(born)
         for k in range(n):

@@ -29,7 +29,8 @@ def result(frame: int, time_s: float, ids, states, P, status=None) -> FrameResul
 def swarm_run():
     s = build_scenario("swarm-50", seed=1, duration_s=10.0)
     p = s.meta["params"]
-    config = TrackerConfig(pixel_sigma_px=p["pixel_sigma_px"], motion="cv")  # the smoother's own model
+    # the smoother's own model: constant velocity with a fixed process noise
+    config = TrackerConfig(pixel_sigma_px=p["pixel_sigma_px"], motion="cv", accel_std_mps2=3.0, adaptive_max_scale=1.0)
     tracker = MultiDroneTracker(s.rig, config)
     collector = SmoothingCollector()
     results = []
