@@ -143,7 +143,7 @@ class MultiDroneTracker:
                 self._tracks = self._predict_imm(self._tracks, dt)
             else:
                 F, Q = _cv_models(dt, self.config.accel_std_mps2)
-                if self.config.adaptive_max_scale > 1.0:
+                if self.config.adaptive_max_scale > 1.0 and self._tracks.q_scale.max() > 1.0:
                     Q = Q * (self._tracks.q_scale**2)[:, None, None]  # per-track manoeuvre level
                 x, P = kalman.predict(self._tracks.x, self._tracks.P, F, Q)
                 self._tracks = self._tracks.with_(x=x, P=P)
@@ -311,8 +311,10 @@ class MultiDroneTracker:
         acceleration level goes up (up to ``adaptive_max_scale`` × the base); calm frames let
         it decay back to the base. One scalar per track keeps the filter a plain CV filter."""
         cfg = self.config
-        q = self._tracks.q_scale.copy()
         hot = nis > cfg.adaptive_nis_factor * dof
+        if not hot.any() and self._tracks.q_scale.max(initial=1.0) <= 1.0:
+            return  # all calm: nothing to raise or decay
+        q = self._tracks.q_scale.copy()
         q[rows] = np.where(hot, np.minimum(q[rows] * 1.5, cfg.adaptive_max_scale), np.maximum(q[rows] * 0.95, 1.0))
         self._tracks = self._tracks.with_(q_scale=q)
 
