@@ -41,6 +41,7 @@ _MIN_DEPTH_M = 0.05
 # machinery and costs ~10 µs a time in the per-frame loop.
 _TENTATIVE, _CONFIRMED, _COASTING = int(TrackStatus.TENTATIVE), int(TrackStatus.CONFIRMED), int(TrackStatus.COASTING)
 _GHOST_STREAK_FRAMES = 3  # frames short of a view before a two-view track's detections are pooled
+_MANOEUVRE_MPS2 = 19.6  # 2 g: the acceleration a drone may show beyond its motion model
 _SPLIT_STREAK_FRAMES = 2  # frames with one view before a track may be merged with another
 
 
@@ -302,20 +303,25 @@ class MultiDroneTracker:
             self._tracks = self._tracks.with_(x=x, P=P)
         dof[rows] = 2 * got_rc.sum(axis=1)
         if self._imm is None and self.config.adaptive_max_scale > 1.0:
-            self._adapt_process_noise(rows, nis[rows], dof[rows])
+            self._adapt_process_noise(rows, nis[rows], dof[rows], missed=masks == 0)
         return nis, dof, masks
 
-    def _adapt_process_noise(self, rows: np.ndarray, nis: np.ndarray, dof: np.ndarray) -> None:
+    def _adapt_process_noise(self, rows: np.ndarray, nis: np.ndarray, dof: np.ndarray, *, missed: np.ndarray) -> None:
         """Adjustable process noise (Bar-Shalom, Li & Kirubarajan 2001, §11.2): a track whose
         normalised innovation is well above its expectation is manoeuvring, so its white
         acceleration level goes up (up to ``adaptive_max_scale`` × the base); calm frames let
         it decay back to the base. One scalar per track keeps the filter a plain CV filter."""
         cfg = self.config
         hot = nis > cfg.adaptive_nis_factor * dof
-        if not hot.any() and self._tracks.q_scale.max(initial=1.0) <= 1.0:
+        # (only after a stereo hit: a track kept alive by one camera has no range to lose)
+        confirmed_miss = missed & (self._tracks.status != _TENTATIVE) & ((self._tracks.hits & 1) == 1)
+        if not hot.any() and not confirmed_miss.any() and self._tracks.q_scale.max(initial=1.0) <= 1.0:
             return  # all calm: nothing to raise or decay
         q = self._tracks.q_scale.copy()
         q[rows] = np.where(hot, np.minimum(q[rows] * 1.5, cfg.adaptive_max_scale), np.maximum(q[rows] * 0.95, 1.0))
+        # A confirmed track that found nothing in its gate may have started a manoeuvre the
+        # gate was too tight for: open it fully for the next frame (it decays back if calm).
+        q[confirmed_miss] = cfg.adaptive_max_scale
         self._tracks = self._tracks.with_(q_scale=q)
 
     def _merge_split_views(self, track_dets: np.ndarray, views, projections) -> "_SplitMerge":
@@ -503,6 +509,9 @@ class MultiDroneTracker:
         """Confirm tentative tracks; hand a retired track's ID to one that continues it."""
         events = []
         reacquired = self._reacquire(rows, t)
+        taken_over, coasting_rows = self._take_over_coasting(np.array([r for r in rows if int(r) not in reacquired],
+                                                                      dtype=np.int64), t)
+        reacquired.update(taken_over)
         ids = self._tracks.ids.copy()
         for r in rows:
             old = reacquired.get(int(r))
@@ -512,7 +521,37 @@ class MultiDroneTracker:
                 events.append(TrackEvent(t, frame, old, "reacquired", f"continues as track {old} (was tentative {ids[r]})"))
                 ids[r] = old
         self._tracks = self._tracks.with_(ids=ids)
+        if coasting_rows.size:  # the coasting tracks whose IDs moved on
+            keep = np.ones(len(self._tracks), bool)
+            keep[coasting_rows] = False
+            self._tracks = self._tracks.select(keep)
+            self._alive_rows = self._alive_rows[keep]
         return events
+
+    def _take_over_coasting(self, rows: np.ndarray, t: float) -> tuple[dict[int, int], np.ndarray]:
+        """Hand the ID of a coasting track to a newly confirmed track that continues it.
+
+        A manoeuvre sharper than the motion model lets the drone leave its track's gate; a
+        new track then starts on its detections while the old one coasts. If the new track
+        sits where the old one could have gone — its gate widened by an unmodelled 2 g over
+        the coasting time — it is the same drone and keeps the old ID.
+        """
+        tr = self._tracks
+        coasting = np.flatnonzero(tr.status == _COASTING)
+        if rows.size == 0 or coasting.size == 0:
+            return {}, np.zeros(0, np.int64)
+        gap = t - tr.last_update_s[coasting]
+        pos_slack, vel_slack = 0.5 * _MANOEUVRE_MPS2 * gap**2, _MANOEUVRE_MPS2 * gap
+        slack = np.zeros((coasting.size, 6, 6))
+        slack[:, [0, 1, 2], [0, 1, 2]] = (pos_slack**2)[:, None]
+        slack[:, [3, 4, 5], [3, 4, 5]] = (vel_slack**2)[:, None]
+        diff = tr.x[rows][:, None, :] - tr.x[coasting][None, :, :]
+        S = tr.P[rows][:, None] + (tr.P[coasting] + slack)[None, :]
+        d2 = np.einsum("abi,abi->ab", diff, np.linalg.solve(S, diff[..., None])[..., 0])
+        dist = np.linalg.norm(diff[..., :3], axis=2)
+        r, c = np.nonzero((d2 < self._gate6) & (dist < self.config.reacquire_max_dist_m))
+        mr, mc = assign(r, c, d2[r, c], miss_cost=self._gate6)
+        return {int(rows[a]): int(tr.ids[coasting[b]]) for a, b in zip(mr, mc)}, coasting[mc]
 
     def _reacquire(self, rows: np.ndarray, t: float) -> dict[int, int]:
         dm = self._dormant

@@ -188,3 +188,38 @@ def test_rig_projector_matches_each_camera():
     for k, v in enumerate([2, 0]):
         uv_c, J_c, z_c = rig.cameras[v].project_ideal_jacobian(pts)
         assert np.allclose(uv[k], uv_c, atol=1e-9) and np.allclose(J[k], J_c, atol=1e-12) and np.allclose(z[k], z_c)
+
+
+def test_adaptive_process_noise_rises_on_a_manoeuvre_and_decays_after():
+    rng = np.random.default_rng(9)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
+    levels: dict[float, float] = {}
+    ids_seen: list[int] = []
+    p, v = np.array([0.0, 12.0, 0.0]), np.array([0.5, 0.0, 0.0])
+    for k in range(180):
+        t = k / 30
+        # a 0.5 s, 8 m/s² climb braked back to a hover: the drone stays in view
+        a = np.array([0.0, 0.0, 8.0]) if 2.0 <= t < 2.5 else np.array([0.0, 0.0, -8.0]) if 2.5 <= t < 3.0 else np.zeros(3)
+        v = v + a / 30
+        p = p + v / 30
+        r = tracker.step(_frame(k, t, p[None], rng, sigma=0.5))
+        ids_seen.extend(r.track_ids[r.reported()].tolist())
+        if len(tracker._tracks):
+            levels[round(t, 3)] = float(tracker._tracks.q_scale.max())
+    calm_before = min(levels[round(k / 30, 3)] for k in range(40, 60))
+    during = max(levels[round(k / 30, 3)] for k in range(60, 90))
+    calm_after = levels[round(179 / 30, 3)]
+    assert len(set(ids_seen)) == 1  # one track through the manoeuvre
+    assert calm_before < 1.5
+    assert during > 2.0  # the level went up while the drone accelerated
+    assert calm_after < 1.5  # and came back down
+
+
+def test_fixed_process_noise_when_adaptation_is_off():
+    rng = np.random.default_rng(10)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5, adaptive_max_scale=1.0))
+    p = np.array([[0.0, 12.0, 0.0]])
+    for k in range(60):
+        p = p + np.array([[0.0, 0.0, 0.4 * (k > 30)]])  # a jump-like manoeuvre
+        tracker.step(_frame(k, k / 30, p, rng, sigma=0.5))
+    assert np.all(tracker._tracks.q_scale == 1.0)
