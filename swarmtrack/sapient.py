@@ -47,6 +47,7 @@ WGS84_F = 1.0 / 298.257223563
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
 HEADER_BYTES = 4
 CLASSIFICATION = "UAV"
+_CROCKFORD_CODES = np.frombuffer(b"0123456789ABCDEFGHJKMNPQRSTVWXYZ", dtype=np.uint8)
 _TO_CROCKFORD = bytes.maketrans(b"ABCDEFGHIJKLMNOPQRSTUVWXYZ234567", b"0123456789ABCDEFGHJKMNPQRSTVWXYZ")
 
 
@@ -226,11 +227,12 @@ class SapientEncoder:
         ahead_ns = stamp_ns + int(round(self.prediction_s * 1e9))
         stamp_s, stamp_rem = divmod(stamp_ns, 1_000_000_000)
         ahead_s, ahead_rem = divmod(ahead_ns, 1_000_000_000)
+        report_ids = self._report_ids(stamp_ns, len(ids))
         for k, tid in enumerate(ids):
             msg = SapientMessage(node_id=self.node_id)
             msg.timestamp.seconds, msg.timestamp.nanos = stamp_s, stamp_rem  # = FromNanoseconds, cheaper
             report = msg.detection_report
-            self._fill_report(report, tid, status[k], stamp_ns)
+            self._fill_report(report, tid, status[k], report_ids[k])
             _fill_location(report.location, here[k])
             _fill_velocity(report.enu_velocity, velocity[k])
             _fill_location(report.prediction_location.location, ahead[k])
@@ -249,9 +251,24 @@ class SapientEncoder:
         return np.column_stack([geo[:, 1], geo[:, 0], geo[:, 2], sigma_m[:, 0] / self._m_lon,
                                 sigma_m[:, 1] / self._m_lat, sigma_m[:, 2]])
 
-    def _fill_report(self, report: DetectionReport, track_id: int, status: int, stamp_ns: int) -> None:
-        self._reports += 1
-        report.report_id = make_ulid(stamp_ns // 1_000_000, (self._report_salt << 32) | (self._reports & 0xFFFFFFFF))
+    def _report_ids(self, stamp_ns: int, count: int) -> list[str]:
+        """``count`` consecutive report ULIDs: time + this encoder's salt + a running counter.
+
+        Equal to ``make_ulid(stamp_ms, salt << 32 | counter)`` for each counter (a test checks
+        it), built for the whole frame at once: only the last 7 characters hold counter bits.
+        """
+        counters = (self._reports + 1 + np.arange(count, dtype=np.int64)) & 0xFFFFFFFF
+        self._reports += count
+        prefix = make_ulid(stamp_ns // 1_000_000, self._report_salt << 32)[:19]
+        digits = np.empty((count, 7), dtype=np.int64)
+        digits[:, 0] = ((self._report_salt & 0b111) << 2) | (counters >> 30)  # bits 34..30
+        for j in range(1, 7):
+            digits[:, j] = (counters >> (25 - 5 * (j - 1))) & 31
+        tails = _CROCKFORD_CODES[digits].tobytes().decode("ascii")
+        return [prefix + tails[7 * k:7 * k + 7] for k in range(count)]
+
+    def _fill_report(self, report: DetectionReport, track_id: int, status: int, report_id: str) -> None:
+        report.report_id = report_id
         report.object_id = self.object_id(track_id)
         if status == _COASTING:
             report.state = "coasting"

@@ -209,3 +209,16 @@ def test_sapient_stream_needs_an_origin(tmp_path):
     sinks = open_stream_sinks([f"sapient:{tmp_path / 'x.sapient'}"], _rig(), config=TrackerConfig(), origin="51.5,-1.25,80")
     assert isinstance(sinks[0], SapientSink)
     sinks[0].close()
+
+
+def test_batched_report_ids_equal_make_ulid_per_message():
+    import numpy as np
+
+    from swarmtrack.sapient import SapientEncoder, make_ulid, parse_origin
+
+    enc = SapientEncoder(origin=parse_origin("51.5,-0.1,10"), rng=np.random.default_rng(3))
+    start = 0xFFFFFFF0  # crosses the 32-bit counter wrap
+    enc._reports = start
+    ids = enc._report_ids(1_700_000_000_123_456_789, 40)
+    expected = [make_ulid(1_700_000_000_123, (enc._report_salt << 32) | ((start + 1 + k) & 0xFFFFFFFF)) for k in range(40)]
+    assert ids == expected and len(set(ids)) == 40
