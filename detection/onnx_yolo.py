@@ -95,6 +95,9 @@ class OnnxYoloDetector:
     nms : IoU above which a lower-scoring box of the same class is suppressed.
     imgsz : network input size (int, or (height, width)) for models with dynamic spatial
         axes, rounded up to a multiple of 32; a model with a fixed input size uses its own.
+    rect : with dynamic spatial axes and an int ``imgsz``, letterbox each batch to ``imgsz``
+        on its long side and the short side rounded up to a multiple of 32 (a 1920x1080
+        frame at 640 becomes 640x384 rather than 640x640: 40 % less work, same boxes).
     classes : class ids to keep (None: all).
     threads : onnxruntime intra-op threads (None: onnxruntime's default).
     providers : onnxruntime execution providers to try, e.g. ``["CUDAExecutionProvider"]``;
@@ -108,7 +111,7 @@ class OnnxYoloDetector:
     def __init__(
         self, model_path: str | os.PathLike, *, conf: float = 0.25, nms: float = 0.45, imgsz: int | Sequence[int] = 640,
         classes: Sequence[int] | None = None, threads: int | None = None, providers: Sequence[str] | None = None,
-        layout: str | None = None, max_det: int = 300,
+        layout: str | None = None, max_det: int = 300, rect: bool = True,
     ) -> None:
         self.path = Path(model_path)
         self.conf, self.iou = _check_fraction("conf", conf), _check_fraction("nms", nms)
@@ -122,6 +125,7 @@ class OnnxYoloDetector:
         self.metadata: dict[str, str] = dict(self._session.get_modelmeta().custom_metadata_map)
         self.names = _class_names(self.metadata)
         self._read_input(imgsz)
+        self.rect = bool(rect) and not self.fixed_input and isinstance(imgsz, (int, np.integer))
         self._outputs = [o.name for o in self._session.get_outputs()]
         self.layout = layout or self._static_layout()
 
@@ -145,6 +149,7 @@ class OnnxYoloDetector:
         self.batch_size: int | None = batch if isinstance(batch, int) and batch > 0 else None  # None: dynamic
         wanted = _input_size(imgsz)  # validated even when the model fixes its own size
         fixed = isinstance(h, int) and isinstance(w, int) and h > 0 and w > 0
+        self.fixed_input = fixed
         self.input_size: tuple[int, int] = (w, h) if fixed else wanted  # (width, height)
 
     def _static_layout(self) -> str | None:
@@ -154,22 +159,34 @@ class OnnxYoloDetector:
             return None
         return self._layout_of(shapes)
 
-    def _layout_of(self, shapes: Sequence[tuple[int, ...]]) -> str:
+    def _layout_of(self, shapes: Sequence[tuple[int, ...]], input_size: tuple[int, int] | None = None) -> str:
         try:
-            return infer_layout(shapes, input_size=self.input_size, metadata=self.metadata, names=self._outputs)
+            return infer_layout(shapes, input_size=input_size or self.input_size, metadata=self.metadata,
+                                names=self._outputs)
         except DetectionError as err:
             raise DetectionError(f"{self.path}: {err}") from None
 
     def preprocess(self, images: Sequence[np.ndarray]) -> tuple[np.ndarray, list[Letterbox]]:
         """Letterbox, BGR -> RGB, scale to [0, 1]: (B, 3, H, W) network input and each image's mapping."""
         boxed, maps = [], []
-        for k, image in enumerate(images):
-            img = _as_bgr(image, k)
-            out, lb = letterbox(img, self.input_size)
+        images = [_as_bgr(image, k) for k, image in enumerate(images)]
+        size = self.batch_input_size([im.shape[:2] for im in images])
+        for img in images:
+            out, lb = letterbox(img, size)
             boxed.append(out)
             maps.append(lb)
         blob = cv2.dnn.blobFromImages(boxed, scalefactor=1.0 / 255.0, swapRB=True, crop=False)
         return blob.astype(self._dtype, copy=False), maps
+
+    def batch_input_size(self, shapes_hw: Sequence[tuple[int, int]]) -> tuple[int, int]:
+        """The (width, height) network input for images of these (height, width) sizes."""
+        if not self.rect or not shapes_hw:
+            return self.input_size
+        h = max(s[0] for s in shapes_hw)
+        w = max(s[1] for s in shapes_hw)
+        side = self.input_size[0]
+        scale = side / max(h, w)
+        return (side, int(-(-round(h * scale) // 32) * 32)) if w >= h else (int(-(-round(w * scale) // 32) * 32), side)
 
     def detect(self, images: Sequence[np.ndarray]) -> list[Detections2D]:
         """Detect in all views of one frame; one ``Detections2D`` (raw pixels) per image."""
@@ -183,7 +200,8 @@ class OnnxYoloDetector:
 
     def detect_from_outputs(self, outputs: Sequence[np.ndarray], maps: Sequence[Letterbox]) -> list[Detections2D]:
         """Decode, filter, NMS and map back the raw network outputs of a batch (one letterbox per image)."""
-        layout = self.layout or self._layout_of([o.shape for o in outputs])
+        layout = self.layout or self._layout_of([o.shape for o in outputs],
+                                                (maps[0].input_width, maps[0].input_height) if maps else None)
         if layout == "darknet":  # the boxes output first
             order = darknet_outputs([o.shape for o in outputs]) or (0, 1)
             outputs = [outputs[order[0]], outputs[order[1]]]

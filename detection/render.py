@@ -267,16 +267,25 @@ def render_frame(
     visible = _visibility(sprites, d, scene.fore_alpha)
     for i in np.argsort(-d, kind="stable"):  # far to near
         _composite(canvas, *sprites[i], _dark_colour(rng), haze=1.0 - np.exp(-d[i] / scene.visibility_m))
-    fa = scene.fore_alpha[..., None]
-    canvas = canvas * (1 - fa) + scene.fore * fa
+    covered = np.flatnonzero(scene.fore_alpha.any(axis=1))
+    if covered.size:  # blend the tree line only over the rows it reaches
+        r0 = int(covered[0])
+        fa = scene.fore_alpha[r0:, :, None]
+        canvas[r0:] = canvas[r0:] * (1 - fa) + scene.fore[r0:] * fa
     if blur_px > 0:
         canvas = cv2.GaussianBlur(canvas, (0, 0), blur_px)
     sigma = rng.uniform(1.0, 4.0) if noise_std is None else noise_std
-    canvas = canvas + rng.normal(0.0, sigma, canvas.shape).astype(np.float32)
+    if sigma > 0:  # OpenCV's generator, seeded from ours (several times faster than numpy's for a full frame)
+        cv2.setRNGSeed(int(rng.integers(2**31 - 1)))
+        noise = np.empty(canvas.shape, np.float32)
+        cv2.randn(noise, 0.0, float(sigma))
+        canvas += noise
     boxes = np.array([_tight_box(*sp) for sp in sprites]).reshape(n, 4)
     boxes[:, 0::2] = np.clip(boxes[:, 0::2], 0, width)
     boxes[:, 1::2] = np.clip(boxes[:, 1::2], 0, height)
-    return RenderedFrame(np.clip(np.rint(canvas), 0, 255).astype(np.uint8), visible, boxes)
+    np.clip(canvas, 0, 255, out=canvas)
+    canvas += 0.5  # round half up, then truncate
+    return RenderedFrame(canvas.astype(np.uint8), visible, boxes)
 
 
 def _dark_colour(rng: np.random.Generator, *, light_ok: bool = True) -> np.ndarray:

@@ -61,6 +61,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     p.add_argument("--out", type=Path, help="output folder (created)")
     _add_scenario_options(p)
+    _add_render_options(p)
     p.set_defaults(run=_cmd_simulate)
 
     p = sub.add_parser("track", help="track detections.csv into tracks.csv",
@@ -149,6 +150,18 @@ def _add_scenario_options(p: argparse.ArgumentParser, *, duration_default: float
 
 _SCENARIO_KEYS = ("pixel_sigma_px", "p_detect", "clutter_per_image", "duration_s", "fps", "n_drones",
                   "range_m", "merge_px", "drop_prob", "n_cameras")
+
+
+def _add_render_options(p: argparse.ArgumentParser, *, demo: bool = False) -> None:
+    g = p.add_argument_group("rendered images")
+    if not demo:
+        g.add_argument("--render", action="store_true",
+                       help="also draw every camera's images (images/<camera>/*.jpg) and render_truth.csv")
+    g.add_argument("--sky", choices=SKY_CHOICES, help="sky for every camera (default: drawn from the seed)")
+    g.add_argument("--lookalikes", type=int, default=2, help="birds, planes and helicopters per camera (default 2)")
+
+
+SKY_CHOICES = ("clear", "hazy", "cloudy", "overcast", "dusk")
 
 
 def _add_tracker_options(p: argparse.ArgumentParser) -> None:
@@ -260,7 +273,30 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     scenario = _simulate(args.scenario, args.seed, _scenario_overrides(args), args.out)
     print(f"wrote {args.out}/rig.json, truth.csv ({len(scenario.truth.frame)} rows), "
           f"detections.csv ({len(scenario.detections.frame)} rows)")
+    if args.render:
+        folders = _render(scenario, args, args.out)
+        sources = " ".join(f"--images {name}={folder}" for name, folder in folders.items())
+        print(f"rendered {len(folders)} cameras x {scenario.meta['n_frames']} frames into {args.out}/images/ "
+              f"and render_truth.csv; track them with:\n  swarmtrack track --rig {args.out}/rig.json {sources} "
+              f"--out {args.out}/tracks.csv")
     return 0
+
+
+def _render(scenario, args: argparse.Namespace, out: Path) -> dict:
+    """Draw the scenario's images (``swarmtrack.render_scenario``) with a progress line."""
+    from scenarios.sensors import Occlusion
+    from swarmtrack.pipeline import Progress
+    from swarmtrack.render_scenario import RenderOptions, render_scenario
+
+    options = RenderOptions(drone_size_m=float(scenario.meta["params"]["drone_size_m"]), sky=args.sky,
+                            lookalikes=args.lookalikes)
+    n = int(scenario.meta["n_frames"])
+    progress = Progress(n, enabled=_progress_enabled("auto", n), label="render")
+    occlusions = [Occlusion(**o) for o in scenario.meta["occlusions"]]
+    folders = render_scenario(scenario.rig, scenario.truth, out, seed=int(scenario.meta["seed"]), options=options,
+                              occlusions=occlusions, progress=progress.advance)
+    progress.finish()
+    return folders
 
 
 def _simulate(name: str, seed: int, overrides: dict, out: Path):
@@ -405,22 +441,26 @@ def _detector(args: argparse.Namespace):
 
 
 def _video_frames(args: argparse.Namespace, rig, sinks):
-    from swarmtrack.detect_pipeline import detect_frames
-
     reader = _open_video(args, rig)
     detector = _detector(args)
 
-    def frames():
-        with reader:
-            for fd, frame_set in detect_frames(rig, reader, detector):
-                for sink in sinks:
-                    log_image = getattr(sink, "log_image", None)
-                    if log_image is not None:
-                        for name, image in frame_set.images.items():
-                            log_image(name, fd.frame, fd.time_s, image)
-                yield fd
+    return _detected_frames(rig, reader, detector, sinks), reader.frame_count
 
-    return frames(), reader.frame_count
+
+def _detected_frames(rig, reader, detector, sinks):
+    """Detections of every frame read; each image also goes, JPEG-encoded, to the sinks that show images."""
+    import cv2
+
+    from swarmtrack.detect_pipeline import detect_frames
+
+    showing = [log for log in (getattr(s, "log_image", None) for s in sinks) if log is not None]
+    with reader:
+        for fd, frame_set in detect_frames(rig, reader, detector):
+            for name, image in frame_set.images.items() if showing else ():
+                ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 85])
+                for log_image in showing:
+                    log_image(name, fd.frame, fd.time_s, jpeg.tobytes() if ok else image, color_model="BGR")
+            yield fd
 
 
 def _cmd_detect(args: argparse.Namespace) -> int:

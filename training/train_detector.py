@@ -23,7 +23,6 @@ Needs the ``[train]`` extra: ``torch`` (CPU build) and ``onnx``.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import math
 import shlex
@@ -40,6 +39,9 @@ import torch.nn.functional as F
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from detection.drone_net import list_split, load_photo  # noqa: E402
+from detection.errors import DetectionError  # noqa: E402
+from detection.evaluation import MatchCounts, average_precision  # noqa: E402
 from detection.onnx_yolo import OnnxYoloDetector  # noqa: E402
 from detection.postprocess import letterbox  # noqa: E402
 from detection.render import LOOKALIKE_KINDS, Lookalike, make_scene, render_frame  # noqa: E402
@@ -50,42 +52,11 @@ SIZE_RANGES = ((0.0, 96.0), (48.0, 192.0), (128.0, 1e9))
 
 
 # ---------------------------------------------------------------------------------------------- data
-def split_of(name: str, seed: int, test_frac: float = 0.15, val_frac: float = 0.05) -> str:
-    """'test', 'val' or 'train' from a seeded SHA-256 of the file name (stable across machines)."""
-    h = int.from_bytes(hashlib.sha256(f"{seed}:{name}".encode()).digest()[:8], "big") / 2**64
-    return "test" if h < test_frac else "val" if h < test_frac + val_frac else "train"
-
-
-def read_labels(folder: Path, stem: str, width: int, height: int) -> np.ndarray:
-    """(M, 4) xyxy pixel boxes of one image; normalised labels preferred, pixel labels accepted."""
-    for sub, normalised in (("normalized-labels", True), ("labels", False)):
-        path = folder / sub / f"{stem}.txt"
-        if path.is_file():
-            rows = [r.split() for r in path.read_text().splitlines() if r.strip()]
-            vals = np.array([[float(v) for v in r[1:5]] for r in rows if len(r) >= 5], dtype=np.float64).reshape(-1, 4)
-            if normalised and np.all(vals <= 1.5):
-                vals *= (width, height, width, height)
-            cx, cy, w, h = vals.T
-            return np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1)
-    return np.zeros((0, 4))
-
-
 def list_drone_net(folder: Path, seed: int) -> dict[str, list[Path]]:
-    """Images of each split, sorted by name."""
-    images = sorted((folder / "images").glob("*.jpg")) + sorted((folder / "images").glob("*.png"))
-    if not images:
-        raise SystemExit(f"{folder}/images: no images (expected the drone-net layout images/ + labels/)")
-    out: dict[str, list[Path]] = {"train": [], "val": [], "test": []}
-    for p in images:
-        out[split_of(p.name, seed)].append(p)
-    return out
-
-
-def load_photo(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise SystemExit(f"{path}: cannot read as an image")
-    return image, read_labels(path.parent.parent, path.stem, image.shape[1], image.shape[0])
+    try:
+        return list_split(folder, seed)
+    except DetectionError as err:
+        raise SystemExit(str(err)) from None
 
 
 class Synth:
@@ -109,11 +80,12 @@ class Synth:
         return frame.image, frame.boxes_xyxy_px[keep]
 
 
-def augment(image: np.ndarray, boxes: np.ndarray, imgsz: int, rng: np.random.Generator, sky: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+def augment(image: np.ndarray, boxes: np.ndarray, imgsz: int, rng: np.random.Generator, sky: np.ndarray | None,
+            *, rescale: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Letterbox to ``imgsz`` at a random scale and place (small far drones), flip, colour, blur, noise."""
     boxed, lb = letterbox(image, (imgsz, imgsz))
     b = np.concatenate([lb.to_input(boxes[:, :2]), lb.to_input(boxes[:, 2:])], axis=1) if len(boxes) else boxes
-    scale = float(np.exp(rng.uniform(np.log(0.15), 0.0))) if rng.random() < 0.6 else 1.0
+    scale = float(np.exp(rng.uniform(np.log(0.15), 0.0))) if rescale and rng.random() < 0.6 else 1.0
     if scale < 1.0:
         small = cv2.resize(boxed, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         canvas = sky.copy() if sky is not None else np.full_like(boxed, 114)
@@ -268,22 +240,67 @@ def loss_fn(model: DroneNet, images: torch.Tensor, targets: list[torch.Tensor]) 
 
 
 # ------------------------------------------------------------------------------------- train / eval
+def collage(photos: list[Path], imgsz: int, rng: np.random.Generator, sky: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """2-4 drone-net photos shrunk to 10-45 % of the input and pasted on a rendered sky: several
+    small, off-centre drones per sample (drone-net alone has one large drone in the middle)."""
+    canvas, out = sky.copy(), []
+    for _ in range(int(rng.integers(2, 5))):
+        image, boxes = load_photo(photos[int(rng.integers(len(photos)))])
+        scale = float(rng.uniform(0.10, 0.45)) * imgsz / max(image.shape[:2])
+        small = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        h, w = small.shape[:2]
+        ox, oy = int(rng.integers(0, imgsz - w + 1)), int(rng.integers(0, imgsz - h + 1))
+        canvas[oy:oy + h, ox:ox + w] = small
+        b = boxes * scale + (ox, oy, ox, oy)
+        if out:  # boxes the new photo covers are gone
+            prev = np.concatenate(out)
+            hidden = (prev[:, 0] >= ox) & (prev[:, 1] >= oy) & (prev[:, 2] <= ox + w) & (prev[:, 3] <= oy + h)
+            out = [prev[~hidden]]
+        out.append(b)
+    boxes = np.concatenate(out) if out else np.zeros((0, 4))
+    return augment(canvas, boxes, imgsz, rng, None, rescale=False)
+
+
 def sample_item(photos: list[Path], synth: Synth, args: argparse.Namespace, rng: np.random.Generator) -> tuple:
     if not photos or rng.random() < args.synthetic_frac:
         return synth.sample()
-    image, boxes = load_photo(photos[int(rng.integers(len(photos)))])
     sky = synth.scenes[int(rng.integers(len(synth.scenes)))].sky.astype(np.uint8)
+    if rng.random() < args.collage_frac:
+        return collage(photos, args.imgsz, rng, sky)
+    image, boxes = load_photo(photos[int(rng.integers(len(photos)))])
     return augment(image, boxes, args.imgsz, rng, sky)
 
 
-def save_checkpoint(path: Path, model: nn.Module, opt: torch.optim.Optimizer, epoch: int, rng: np.random.Generator, args) -> None:
+class Ema:
+    """Exponential moving average of the weights (what gets exported): smoother than the last step."""
+
+    def __init__(self, model: nn.Module, decay: float = 0.999) -> None:
+        self.decay, self.state = decay, {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+    def update(self, model: nn.Module, step: int) -> None:
+        d = self.decay * (1 - math.exp(-step / 500))  # ramp up: early weights are forgotten fast
+        with torch.no_grad():
+            for k, v in model.state_dict().items():
+                if v.dtype.is_floating_point:
+                    self.state[k].mul_(d).add_(v.detach(), alpha=1 - d)
+                else:
+                    self.state[k].copy_(v)
+
+
+def save_checkpoint(path: Path, model: nn.Module, ema: Ema, opt: torch.optim.Optimizer, epoch: int,
+                    rng: np.random.Generator, args) -> None:
     tmp = path.with_suffix(".tmp")
-    torch.save({"model": model.state_dict(), "opt": opt.state_dict(), "epoch": epoch,
-                "rng": rng.bit_generator.state, "args": vars(args)}, tmp)
+    torch.save({"model": model.state_dict(), "ema": ema.state, "opt": opt.state_dict(), "epoch": epoch,
+                "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "args": vars(args)}, tmp)
     tmp.replace(path)
 
 
+def new_model(args: argparse.Namespace) -> DroneNet:
+    return DroneNet(ModelConfig.tiny() if args.tiny else ModelConfig())
+
+
 def train(args: argparse.Namespace) -> Path:
+    """Train (or resume from ``<out>/last.pt``) and return the checkpoint; the EMA weights are what count."""
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
@@ -291,16 +308,19 @@ def train(args: argparse.Namespace) -> Path:
     photos = splits["train"][: args.max_images] if args.max_images else splits["train"]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    model = DroneNet(ModelConfig.tiny() if args.tiny else ModelConfig())
+    model = new_model(args)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=5e-4)
+    ema = Ema(model)
     start = 0
     ckpt = out / "last.pt"
     if args.resume and ckpt.is_file():
         state = torch.load(ckpt, map_location="cpu", weights_only=False)
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["opt"])
+        ema.state = state["ema"]
         start = state["epoch"] + 1
         rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
         print(f"resumed from {ckpt} at epoch {start}", flush=True)
     synth = Synth(args.imgsz, rng, pool=args.sky_pool)
     total_steps = args.epochs * args.steps_per_epoch
@@ -317,93 +337,69 @@ def train(args: argparse.Namespace) -> Path:
             loss.backward()
             nn.utils.clip_grad_norm_(model.parameters(), 10.0)
             opt.step()
+            ema.update(model, k + 1)
             if step % args.log_every == 0:
                 print(f"epoch {epoch} step {step} loss {float(loss):.3f} {parts} {time.perf_counter() - t0:.0f}s", flush=True)
-        save_checkpoint(ckpt, model, opt, epoch, rng, args)
+        save_checkpoint(ckpt, model, ema, opt, epoch, rng, args)
+        if args.val_every and ((epoch + 1) % args.val_every == 0 or epoch + 1 == args.epochs):
+            onnx_path = export_onnx(ckpt, out / "val.onnx", args, "validation")
+            det = OnnxYoloDetector(onnx_path, conf=0.001, imgsz=args.eval_imgsz or args.imgsz, threads=args.threads)
+            val_map = drone_net_map(det, splits["val"])
+            line = {"epoch": epoch, "val_map50": round(val_map, 4), "seconds": round(time.perf_counter() - t0)}
+            with open(out / "val.jsonl", "a") as f:
+                f.write(json.dumps(line) + "\n")
+            print(line, flush=True)
     return ckpt
 
 
 def export_onnx(ckpt: Path, path: Path, args: argparse.Namespace, command: str) -> Path:
+    """Export the EMA weights; batch, height and width are dynamic (any multiple of 32)."""
     import onnx
 
     state = torch.load(ckpt, map_location="cpu", weights_only=False)
-    model = DroneNet(ModelConfig.tiny() if args.tiny else ModelConfig())
-    model.load_state_dict(state["model"])
+    model = new_model(args)
+    model.load_state_dict(state.get("ema", state["model"]))
     model.eval()
     path.parent.mkdir(parents=True, exist_ok=True)
     dummy = torch.zeros(1, 3, args.imgsz, args.imgsz)
-    torch.onnx.export(model, dummy, str(path), input_names=["images"], output_names=["output0"], opset_version=17,
-                      dynamic_axes={"images": {0: "batch"}, "output0": {0: "batch"}}, dynamo=False)
-    m = onnx.load(str(path))
+    tmp = path.with_name(path.name + ".tmp")
+    torch.onnx.export(model, dummy, str(tmp), input_names=["images"], output_names=["output0"], opset_version=17,
+                      dynamic_axes={"images": {0: "batch", 2: "height", 3: "width"}, "output0": {0: "batch", 2: "anchors"}},
+                      dynamo=False)
+    m = onnx.load(str(tmp))
     meta = {"names": "{0: 'drone'}", "swarmtrack_layout": "yolov8", "imgsz": str([args.imgsz, args.imgsz]),
             "stride": "32", "task": "detect", "training_command": command, "epochs": str(state["epoch"] + 1)}
     onnx.helper.set_model_props(m, meta)
-    onnx.save(m, str(path))
+    onnx.save(m, str(tmp))
+    tmp.replace(path)
     size_mb = path.stat().st_size / 2**20
     if size_mb > 10:
         raise SystemExit(f"{path}: {size_mb:.1f} MB exceeds the 10 MB budget")
     return path
 
 
-def average_precision(dets: list, truths: list[np.ndarray], iou_thr: float = 0.5) -> float:
-    """VOC-style all-point AP of single-class detections over images."""
-    scores, hits, n_gt = [], [], sum(len(t) for t in truths)
-    for det, gt in zip(dets, truths):
-        used = np.zeros(len(gt), bool)
-        for box, score in zip(det.boxes_xyxy_px, det.scores):
-            iou = box_iou(box, gt) if len(gt) else np.zeros(0)
-            j = int(np.argmax(iou)) if iou.size else -1
-            hit = j >= 0 and iou[j] >= iou_thr and not used[j]
-            if hit:
-                used[j] = True
-            scores.append(score)
-            hits.append(hit)
-    if n_gt == 0:
-        return float("nan")
-    order = np.argsort(-np.asarray(scores))
-    tp = np.cumsum(np.asarray(hits, float)[order])
-    recall, precision = tp / n_gt, tp / np.arange(1, len(tp) + 1)
-    r = np.concatenate([[0], recall, [1]])
-    p = np.concatenate([[1], precision, [0]])
-    p = np.maximum.accumulate(p[::-1])[::-1]
-    return float(np.sum((r[1:] - r[:-1]) * p[1:]))
-
-
-def box_iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    iw = np.clip(np.minimum(box[2], boxes[:, 2]) - np.maximum(box[0], boxes[:, 0]), 0, None)
-    ih = np.clip(np.minimum(box[3], boxes[:, 3]) - np.maximum(box[1], boxes[:, 1]), 0, None)
-    inter = iw * ih
-    union = (box[2] - box[0]) * (box[3] - box[1]) + (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]) - inter
-    return inter / np.maximum(union, 1e-9)
+def drone_net_map(det: OnnxYoloDetector, images: list[Path]) -> float:
+    dets, truths = [], []
+    for p in images:
+        image, boxes = load_photo(p)
+        dets.append(det.detect([image])[0])
+        truths.append(boxes)
+    return average_precision(dets, truths)
 
 
 def evaluate(onnx_path: Path, args: argparse.Namespace) -> dict:
     """mAP@0.5 on the drone-net test split, and recall/precision on fresh rendered scenes (drones >= 10 px)."""
-    det = OnnxYoloDetector(onnx_path, conf=0.001, imgsz=args.imgsz, threads=args.threads)
+    det = OnnxYoloDetector(onnx_path, conf=0.001, imgsz=args.eval_imgsz or args.imgsz, threads=args.threads)
     test = list_drone_net(Path(args.drone_net), args.seed)["test"][: args.max_test or None]
-    dets, truths = [], []
-    for p in test:
-        image, boxes = load_photo(p)
-        dets.append(det.detect([image])[0])
-        truths.append(boxes)
-    result = {"drone_net_test_images": len(test), "drone_net_test_map50": average_precision(dets, truths)}
+    result = {"drone_net_test_images": len(test), "drone_net_test_map50": drone_net_map(det, test)}
     rng = np.random.default_rng(args.seed + 1000)  # scenes the model never saw
-    synth, tp, fp, n_gt = Synth(args.imgsz, rng, pool=4), 0, 0, 0
+    synth, counts = Synth(args.imgsz, rng, pool=4), MatchCounts()
     confident = OnnxYoloDetector(onnx_path, conf=0.25, imgsz=args.imgsz, threads=args.threads)
     for _ in range(args.synthetic_eval):
         image, gt = synth.sample()
-        gt = gt[np.maximum(gt[:, 2] - gt[:, 0], gt[:, 3] - gt[:, 1]) >= 10]
-        d = confident.detect([image])[0]
-        used = np.zeros(len(gt), bool)
-        for box in d.boxes_xyxy_px:
-            iou = box_iou(box, gt) if len(gt) else np.zeros(0)
-            j = int(np.argmax(iou)) if iou.size else -1
-            if j >= 0 and iou[j] >= 0.3 and not used[j]:
-                used[j], tp = True, tp + 1
-            elif j < 0 or iou[j] < 0.1:  # detections on drones < 10 px are neither hits nor false alarms
-                fp += 1
-        n_gt += len(gt)
-    result.update(rendered_frames=args.synthetic_eval, rendered_recall=tp / max(n_gt, 1), rendered_precision=tp / max(tp + fp, 1))
+        counted = np.maximum(gt[:, 2] - gt[:, 0], gt[:, 3] - gt[:, 1]) >= 10  # smaller drones are don't-care
+        counts.add(confident.detect([image])[0].boxes_xyxy_px, gt, counted)
+    result.update(rendered_frames=args.synthetic_eval, rendered_recall=counts.recall, rendered_precision=counts.precision)
     return result
 
 
@@ -442,7 +438,7 @@ drones below ~8 px at the network input are out of scope (use `--detector blob` 
 
 
 def write_card(path: Path, onnx_path: Path, metrics: dict, args: argparse.Namespace, command: str, n_train: int) -> None:
-    model = DroneNet(ModelConfig.tiny() if args.tiny else ModelConfig())
+    model = new_model(args)
     text = CARD.format(model=onnx_path.as_posix(), size_mb=onnx_path.stat().st_size / 2**20, imgsz=args.imgsz,
                        params=sum(p.numel() for p in model.parameters()), width="tiny" if args.tiny else "default",
                        date=time.strftime("%Y-%m-%d"), epochs=args.epochs, steps=args.steps_per_epoch, batch=args.batch,
@@ -463,6 +459,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--synthetic-frac", type=float, default=0.35, help="share of rendered sky samples")
+    p.add_argument("--collage-frac", type=float, default=0.3, help="share of photo samples made of 2-4 shrunk photos")
+    p.add_argument("--val-every", type=int, default=5, help="val-split mAP every N epochs (0: never)")
+    p.add_argument("--eval-imgsz", type=int, default=0, help="input size for drone-net val/test (0: --imgsz)")
     p.add_argument("--sky-pool", type=int, default=12, help="rendered skies reused across samples")
     p.add_argument("--max-images", type=int, default=0, help="use only the first N training photos (smoke tests)")
     p.add_argument("--max-test", type=int, default=0, help="evaluate on only N test photos (smoke tests; 0 = all)")

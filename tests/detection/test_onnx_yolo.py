@@ -238,3 +238,23 @@ def test_bad_images_are_named(tmp_path: Path) -> None:
         det.detect(np.zeros((8, 8, 3), np.uint8))
     grey = det.detect([np.full((64, 64), 120, np.uint8)])
     assert len(grey[0]) == 2
+
+
+def test_dynamic_model_letterboxes_to_the_image_aspect(tmp_path: Path) -> None:
+    """With dynamic H, W and an int imgsz, a 128 x 64 image goes in as 64 x 32 (halved, no padding),
+    and the boxes still map back exactly; rect=False keeps the square 64 x 64 input (16 px pads)."""
+    c = v8_tensor()
+    path = const_model(tmp_path / "v8dyn.onnx", {"output0": (c, np.zeros_like(c))}, input_shape=["batch", 3, "h", "w"])
+    image = [np.full((*WIDE, 3), 100, np.uint8)]
+    rect = OnnxYoloDetector(path, conf=0.25, imgsz=64)
+    blob, maps = rect.preprocess(image)
+    assert blob.shape == (1, 3, 32, 64) and (maps[0].pad_x, maps[0].pad_y) == (0, 0)
+    want = np.minimum(2.0 * xyxy_from_cxcywh(30, 30, 8, 6), [128, 64, 128, 64])  # clipped to the raw image
+    np.testing.assert_allclose(rect.detect(image)[0].boxes_xyxy_px[0], want, atol=1e-3)
+    square = OnnxYoloDetector(path, conf=0.25, imgsz=64, rect=False)
+    assert square.preprocess(image)[0].shape == (1, 3, 64, 64)
+    np.testing.assert_allclose(square.detect(image)[0].boxes_xyxy_px[0],
+                               raw_box(xyxy_from_cxcywh(30, 30, 8, 6), to_raw_wide), atol=1e-3)
+    big = OnnxYoloDetector(path, imgsz=640)
+    assert big.batch_input_size([(1080, 1920)]) == (640, 384)
+    assert big.batch_input_size([(1920, 1080)]) == (384, 640)

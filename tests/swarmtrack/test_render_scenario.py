@@ -1,0 +1,86 @@
+"""Rendered scenario images: boxes where the cameras project the truth, occlusions honoured, deterministic."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from geometry.errors import InputError
+from scenarios.catalog import build_scenario
+from scenarios.sensors import Occlusion
+from swarmtrack.cli import main
+from swarmtrack.render_scenario import RenderOptions, read_render_truth, render_scenario
+
+
+@pytest.fixture(scope="module")
+def occlusion(tmp_path_factory):
+    scenario = build_scenario("occlusion", seed=3, duration_s=5.0, fps=2.0)  # 10 frames; drone 0 hidden mid-flight
+    out = tmp_path_factory.mktemp("render")
+    occ = [Occlusion(**o) for o in scenario.meta["occlusions"]]
+    folders = render_scenario(scenario.rig, scenario.truth, out, seed=5, occlusions=occ,
+                              options=RenderOptions(lookalikes=1))
+    return scenario, out, folders, occ
+
+
+def test_images_and_boxes_follow_the_projection(occlusion) -> None:
+    scenario, out, folders, _ = occlusion
+    truth = read_render_truth(out / "render_truth.csv")
+    n_frames = int(scenario.meta["n_frames"])
+    for cam in scenario.rig.cameras:
+        files = sorted(folders[cam.name].glob("*.jpg"))
+        assert len(files) == n_frames
+        assert cv2.imread(str(files[0])).shape == (cam.height, cam.width, 3)
+        mine = truth.camera == cam.name
+        for f, d, box in zip(truth.frame[mine], truth.drone_id[mine], truth.boxes[mine]):
+            row = np.flatnonzero((scenario.truth.frame == f) & (scenario.truth.drone_id == d))[0]
+            centre = cam.project(scenario.truth.position[row][None])[0]
+            np.testing.assert_allclose((box[:2] + box[2:]) / 2, centre, atol=2.0)
+            depth = cam.to_camera(scenario.truth.position[row][None])[0, 2]
+            span = 0.35 * cam.focal_px / depth
+            assert 0.3 * span <= max(box[2] - box[0], box[3] - box[1]) <= 1.3 * span + 2
+    assert np.all((truth.visible >= 0) & (truth.visible <= 1))
+
+
+def test_occluded_drone_is_not_drawn(occlusion) -> None:
+    scenario, out, _, occ = occlusion
+    truth = read_render_truth(out / "render_truth.csv")
+    o = occ[0]
+    hidden_frames = np.unique(scenario.truth.frame[(scenario.truth.time_s >= o.t0_s) & (scenario.truth.time_s <= o.t1_s)])
+    assert hidden_frames.size > 0
+    in_gap = np.isin(truth.frame, hidden_frames) & (truth.drone_id == o.drone_id)
+    assert not np.any(in_gap & (truth.camera == o.camera))
+    assert np.any(in_gap & (truth.camera != o.camera))  # the other camera still sees it
+
+
+def test_rendering_is_deterministic(occlusion, tmp_path: Path) -> None:
+    scenario, out, folders, occ = occlusion
+    again = render_scenario(scenario.rig, scenario.truth, tmp_path, seed=5, occlusions=occ,
+                            options=RenderOptions(lookalikes=1))
+    name = scenario.rig.names[0]
+    first = sorted(folders[name].glob("*.jpg"))[3]
+    assert (again[name] / first.name).read_bytes() == first.read_bytes()
+    other = render_scenario(scenario.rig, scenario.truth.select(scenario.truth.frame < 1), tmp_path / "b", seed=6)
+    assert (other[name] / "000000.jpg").read_bytes() != (folders[name] / "000000.jpg").read_bytes()
+
+
+def test_bad_options_and_rows(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="sky"):
+        RenderOptions(sky="purple")
+    with pytest.raises(InputError, match="look-alikes"):
+        RenderOptions(lookalikes=-1)
+    bad = tmp_path / "render_truth.csv"
+    bad.write_text("frame,time_s,camera,drone_id,x1,y1,x2,y2,visible_fraction\n0,0,left,1,1,2,x,4,1\n")
+    with pytest.raises(InputError, match=r"render_truth.csv:2: field 'x2'"):
+        read_render_truth(bad)
+
+
+def test_simulate_render_cli(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "s"
+    assert main(["simulate", "seed-airsim", "--duration", "0.2", "--fps", "10", "--render", "--sky", "clear",
+                 "--out", str(out)]) == 0
+    assert "--images left=" in capsys.readouterr().out
+    assert len(list((out / "images" / "left").glob("*.jpg"))) == 2
+    assert (out / "render_truth.csv").is_file()
