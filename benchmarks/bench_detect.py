@@ -1,17 +1,22 @@
-"""Detector speed: one 1920x1080 image, JPEG decode + letterbox + inference + NMS, on N threads.
+"""Detector figures of issue 4: speed, letterbox round trip, drone-net test mAP, rendered swarm-50.
 
-Target (issue 4): <= 50 ms on 2 CPU cores. Uses the model given with --model, else the
-shipped model if it exists, else a synthetic conv net built here with onnx.helper (its
-weights are random: the figure then measures the pipeline and a model of that size only,
-and the output says so).
+    python benchmarks/bench_detect.py                      # speed + letterbox round trip
+    python benchmarks/bench_detect.py --drone-net DIR      # + mAP@0.5 on the fixed drone-net test split
+    python benchmarks/bench_detect.py --rendered           # + rendered swarm-50: recall/precision, images -> tracks MOTA
 
-    python benchmarks/bench_detect.py [--model PATH.onnx] [--threads 2] [--imgsz 640] [--runs 30]
+Speed (target <= 50 ms on 2 CPU cores): one 1920x1080 JPEG, decode + letterbox + inference
++ NMS. Uses --model, else the shipped model, else a synthetic random-weight conv net built
+here with onnx.helper (the output then says so: it measures the pipeline only).
+The rendered run uses the real CLI (simulate --render, detect, track, eval) in a work folder.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import json
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -67,27 +72,13 @@ def synthetic_model(path: Path, imgsz: int, widths=(16, 32, 64, 96, 128)) -> Pat
     return path
 
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--model", type=Path)
-    p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--imgsz", type=int, default=640)
-    p.add_argument("--runs", type=int, default=30)
-    args = p.parse_args()
-    tmp = tempfile.TemporaryDirectory()
-    if args.model:
-        model, label = args.model, f"given model {args.model}"
-    elif SHIPPED.is_file():
-        model, label = SHIPPED, f"shipped model {SHIPPED.relative_to(ROOT)}"
-    else:
-        model = synthetic_model(Path(tmp.name) / "synthetic.onnx", args.imgsz)
-        label = "SYNTHETIC random-weight conv net (no trained model yet; 16-128 channels, strides 8/16/32)"
+def speed(model: Path, label: str, args: argparse.Namespace) -> float:
     rng = np.random.default_rng(0)
     scene = make_scene(1920, 1080, rng, kind="cloudy")
     frame = render_frame(scene, rng.uniform(100, 900, (20, 2)) * (1.9, 1), rng.uniform(8, 60, 20), rng.uniform(50, 500, 20), rng)
     ok, jpeg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, 90])
     det = OnnxYoloDetector(model, imgsz=args.imgsz, threads=args.threads, conf=0.25)
-    stages = {"decode": [], "preprocess": [], "infer": [], "postprocess": [], "total": []}
+    stages: dict[str, list[float]] = {"decode": [], "preprocess": [], "infer": [], "postprocess": [], "total": []}
     for k in range(args.runs + 3):
         t0 = time.perf_counter()
         image = cv2.imdecode(jpeg, cv2.IMREAD_COLOR)
@@ -102,12 +93,136 @@ def main() -> int:
             for name, dt in zip(stages, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0)):
                 stages[name].append(1000 * dt)
     size_mb = Path(model).stat().st_size / 2**20
-    print(f"model: {label} ({size_mb:.2f} MB), input {det.input_size}, threads {args.threads}, providers {det.providers}")
+    w, h = det.batch_input_size([(1080, 1920)])
+    print(f"model: {label} ({size_mb:.2f} MB), --imgsz {args.imgsz} -> input {w}x{h}, threads {args.threads}, "
+          f"providers {det.providers}")
     print(f"image: 1920x1080 JPEG ({len(jpeg) / 1024:.0f} KiB), {args.runs} runs, median ms:")
     for name, values in stages.items():
         print(f"  {name:12s} {statistics.median(values):7.2f}")
     total = statistics.median(stages["total"])
     print(f"total {total:.1f} ms per image -> {'meets' if total <= 50 else 'MISSES'} the 50 ms target on this machine")
+    return total
+
+
+def letterbox_round_trip() -> float:
+    """Largest |raw -> input -> raw| error (px) over random image sizes, input sizes and points."""
+    from detection.postprocess import letterbox_params
+
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for _ in range(2000):
+        raw = (int(rng.integers(16, 4000)), int(rng.integers(16, 4000)))
+        inp = (int(rng.integers(1, 64)) * 32, int(rng.integers(1, 64)) * 32)
+        lb = letterbox_params(raw, inp)
+        pts = rng.uniform(0, 1, (50, 2)) * raw
+        worst = max(worst, float(np.max(np.abs(lb.to_raw(lb.to_input(pts)) - pts))))
+    print(f"letterbox round trip: max error {worst:.2e} px over 2000 size pairs x 50 points "
+          f"-> {'meets' if worst <= 0.01 else 'MISSES'} the 0.01 px target")
+    return worst
+
+
+def drone_net_map(model: Path, folder: Path, args: argparse.Namespace) -> float:
+    from detection.drone_net import list_split, load_photo
+    from detection.evaluation import average_precision
+
+    test = list_split(folder, args.split_seed)["test"]
+    det = OnnxYoloDetector(model, conf=0.001, imgsz=args.drone_net_imgsz, threads=args.threads)
+    dets, truths = [], []
+    for path in test:
+        image, boxes = load_photo(path)
+        dets.append(det.detect([image])[0])
+        truths.append(boxes)
+    ap = average_precision(dets, truths, 0.5)
+    print(f"drone-net test split ({len(test)} images, split seed {args.split_seed}, --imgsz {args.drone_net_imgsz}): "
+          f"mAP@0.5 {ap:.3f} -> {'meets' if ap >= 0.80 else 'MISSES'} the 0.80 target")
+    return ap
+
+
+def _cli(*argv: str) -> str:
+    cmd = [sys.executable, "-m", "swarmtrack.cli", *argv]
+    done = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if done.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{done.stderr.strip()}")
+    return done.stdout
+
+
+def rendered(model: Path, args: argparse.Namespace) -> dict:
+    """Render swarm-50, detect with the model (CLI), score the boxes, track the detections, evaluate."""
+    from detection.evaluation import MatchCounts
+    from swarmtrack.render_scenario import read_render_truth
+
+    work = Path(args.work)
+    flight = work / f"swarm50-seed{args.seed}-{args.duration:g}s"
+    if not (flight / "render_truth.csv").is_file():
+        t = time.perf_counter()
+        _cli("simulate", "swarm-50", "--seed", str(args.seed), "--duration", str(args.duration), "--render",
+             "--out", str(flight))
+        print(f"rendered {flight} in {time.perf_counter() - t:.0f} s")
+    det_csv = flight / f"detections_model_{args.rendered_imgsz}.csv"
+    sources = [a for cam in ("left", "right") for a in ("--images", f"{cam}={flight / 'images' / cam}")]
+    t = time.perf_counter()
+    _cli("detect", "--rig", str(flight / "rig.json"), *sources, "--model", str(model), "--imgsz",
+         str(args.rendered_imgsz), "--threads", str(args.threads), "--out", str(det_csv), "--progress", "off")
+    n_images = 2 * len(list((flight / "images" / "left").glob("*.jpg")))
+    print(f"detected {n_images} images at --imgsz {args.rendered_imgsz} in {time.perf_counter() - t:.0f} s")
+    truth = read_render_truth(flight / "render_truth.csv")
+    dets: dict[tuple[int, str], list[list[float]]] = {}
+    with open(det_csv, newline="") as fh:
+        for row in csv.DictReader(fh):
+            cx, cy, w, h = (float(row[k]) for k in ("cx", "cy", "w", "h"))
+            dets.setdefault((int(row["frame"]), row["camera"]), []).append([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2])
+    side = np.maximum(truth.boxes[:, 2] - truth.boxes[:, 0], truth.boxes[:, 3] - truth.boxes[:, 1])
+    counted_all = (side >= 10) & (truth.visible >= 0.5)
+    counts = MatchCounts()
+    keys = sorted(set(zip(truth.frame.tolist(), truth.camera.tolist())) | set(dets))
+    for f, cam in keys:
+        rows = (truth.frame == f) & (truth.camera == cam)
+        counts.add(np.asarray(dets.get((f, cam), []), float).reshape(-1, 4), truth.boxes[rows], counted_all[rows])
+    print(f"rendered swarm-50 boxes (drones >= 10 px and >= 50 % visible; IoU >= 0.3): recall {counts.recall:.3f}, "
+          f"precision {counts.precision:.3f} ({counts.tp} hits, {counts.fp} false alarms, {counts.fn} misses) -> "
+          f"{'meets' if counts.recall >= 0.95 and counts.precision >= 0.95 else 'MISSES'} the 0.95 / 0.95 target")
+    tracks = flight / f"tracks_model_{args.rendered_imgsz}.csv"
+    _cli("track", "--rig", str(flight / "rig.json"), "--detections", str(det_csv), "--out", str(tracks),
+         "--progress", "off")
+    report = flight / f"eval_model_{args.rendered_imgsz}.json"
+    _cli("eval", "--truth", str(flight / "truth.csv"), "--tracks", str(tracks), "--rig", str(flight / "rig.json"),
+         "--json", str(report))
+    summary = json.loads(report.read_text())
+    print(f"images -> tracks on rendered swarm-50 (seed {args.seed}, {args.duration:g} s): MOTA {summary['mota']:.3f}, "
+          f"IDF1 {summary['idf1']:.3f}, ID switches {summary['num_switches']}, position RMSE "
+          f"{summary['position_rmse_m']:.3f} m -> {'meets' if summary['mota'] >= 0.90 else 'MISSES'} the MOTA 0.90 target")
+    return {"recall": counts.recall, "precision": counts.precision, "mota": summary["mota"]}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--model", type=Path)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--imgsz", type=int, default=640, help="input size for the speed run (default 640)")
+    p.add_argument("--runs", type=int, default=30)
+    p.add_argument("--drone-net", type=Path, help="drone-net folder: also report the test-split mAP@0.5")
+    p.add_argument("--drone-net-imgsz", type=int, default=320, help="input size for drone-net photos (default 320)")
+    p.add_argument("--split-seed", type=int, default=0, help="seed of the drone-net split (the training script's --seed)")
+    p.add_argument("--rendered", action="store_true", help="also run the rendered swarm-50 figures")
+    p.add_argument("--rendered-imgsz", type=int, default=1920, help="input size for rendered 1920x1080 frames")
+    p.add_argument("--seed", type=int, default=1, help="swarm-50 seed (default 1)")
+    p.add_argument("--duration", type=float, default=10.0, help="swarm-50 seconds (default 10)")
+    p.add_argument("--work", default="/tmp/swarmtrack-bench-detect", help="folder for rendered flights (reused)")
+    args = p.parse_args()
+    tmp = tempfile.TemporaryDirectory()
+    if args.model:
+        model, label = args.model, f"given model {args.model}"
+    elif SHIPPED.is_file():
+        model, label = SHIPPED, f"shipped model {SHIPPED.relative_to(ROOT)}"
+    else:
+        model = synthetic_model(Path(tmp.name) / "synthetic.onnx", args.imgsz)
+        label = "SYNTHETIC random-weight conv net (no trained model yet; 16-128 channels, strides 8/16/32)"
+    speed(model, label, args)
+    letterbox_round_trip()
+    if args.drone_net:
+        drone_net_map(model, args.drone_net, args)
+    if args.rendered:
+        rendered(model, args)
     return 0
 
 

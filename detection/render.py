@@ -8,7 +8,8 @@ farther ones), fades them with atmospheric haze by depth, adds look-alikes (bird
 planes) when asked, and sensor noise. It returns how much of each drone stays visible.
 
 Sprites are drawn at 4x resolution and area-averaged down, so drones of a pixel or two
-still land at their sub-pixel centres.
+still land at their sub-pixel centres. Pixel coordinates follow ``detection.types``: the
+top-left pixel covers [0, 1) x [0, 1), so its centre is (0.5, 0.5).
 """
 
 from __future__ import annotations
@@ -150,7 +151,10 @@ class _Patch:
         self.x0, self.y0 = int(np.floor(center_px[0])) - self.half, int(np.floor(center_px[1])) - self.half
         n = (2 * self.half + 1) * _SS
         self.alpha = np.zeros((n, n), np.uint8)
-        self.cx, self.cy = (center_px[0] - self.x0) * _SS, (center_px[1] - self.y0) * _SS
+        # supersampled pixel j covers image x in x0 + [j, j + 1) / _SS and cv2 draws at pixel centres,
+        # so the image point c sits at j = (c - x0) * _SS - 0.5
+        self.cx = (center_px[0] - self.x0) * _SS - 0.5
+        self.cy = (center_px[1] - self.y0) * _SS - 0.5
         self.span, self.c, self.s, self.squash = span_px * _SS, np.cos(angle_rad), np.sin(angle_rad), squash
 
     def pt(self, u: float, v: float) -> tuple[int, int]:

@@ -20,6 +20,8 @@ from geometry.errors import InputError
 from swarmtrack import __version__
 
 EXIT_USER_ERROR = 2
+DEMO_IMAGE_SECONDS = 6.0  # the rendered demo's default flight length, s
+DEMO_IMGSZ = 1920  # swarm-50's far drones are ~8 px at 1920x1080: the demo runs the model at full resolution
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -127,7 +129,18 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", type=Path, default=Path("swarmtrack-demo"), help="output folder (default ./swarmtrack-demo)")
     p.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
-    _add_scenario_options(p, duration_default=20.0)
+    p.add_argument("--from-detections", action="store_true",
+                   help="track the simulated detections instead of rendering images and running the detector "
+                        "(faster; default duration then 20 s)")
+    _add_scenario_options(p)
+    _add_render_options(p, demo=True)
+    g = p.add_argument_group("detector")
+    g.add_argument("--detector", choices=("onnx", "blob"), default="onnx", help="onnx (the shipped model) or blob")
+    g.add_argument("--model", type=Path, help="ONNX model (default: models/drone_detector.onnx)")
+    g.add_argument("--conf", type=float, default=0.25, help="score threshold (default 0.25)")
+    g.add_argument("--nms", type=float, default=0.45, help="NMS IoU threshold (default 0.45)")
+    g.add_argument("--imgsz", type=int, default=DEMO_IMGSZ, help=f"model input size, px (default {DEMO_IMGSZ})")
+    g.add_argument("--threads", type=int, help="inference threads")
     _add_tracker_options(p)
     _add_eval_options(p)
     p.set_defaults(run=_cmd_demo)
@@ -436,7 +449,7 @@ def _detector(args: argparse.Namespace):
     if not Path(model).exists():
         raise InputError(f"{model}: no such model file (train one with training/train_detector.py, pass --model, "
                          "or use --detector blob)")
-    return OnnxYoloDetector(model, conf=args.conf, nms=args.nms, imgsz=args.imgsz, classes=args.classes,
+    return OnnxYoloDetector(model, conf=args.conf, nms=args.nms, imgsz=args.imgsz, classes=getattr(args, "classes", None),
                             threads=args.threads)
 
 
@@ -575,11 +588,19 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     out: Path = args.out
     overrides = _scenario_overrides(args)
+    from_images = not args.from_detections
+    if overrides.get("duration_s") is None:
+        overrides["duration_s"] = DEMO_IMAGE_SECONDS if from_images else 20.0
     print(f"demo: simulating {args.scenario} (seed {args.seed}) into {out}/")
     scenario = _simulate(args.scenario, args.seed, overrides, out)
     rig = load_rig(out / "rig.json")
     config = _tracker_config(args, default_sigma=overrides.get("pixel_sigma_px"))
-    detections = read_detections(out / "detections.csv", rig, warn=_warn)
+    n_frames = int(scenario.meta["n_frames"])
+    detector = None
+    if from_images:
+        detector = _detector(args)  # fails on a missing model before any rendering
+        print(f"demo: rendering {len(rig)} cameras x {n_frames} frames of sky, drones and look-alikes")
+        folders = _render(scenario, args, out)
     sinks = []
     rrd = out / "demo.rrd"
     if not args.no_rrd:
@@ -587,21 +608,30 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
         check_rrd_path(rrd)
         sinks = [RerunSink(rig, mode="file", path=rrd, truth=read_truth(out / "truth.csv"))]
-    n_frames = int(detections.frame_numbers.size)
     try:
+        if from_images:
+            from detection.video import open_cameras
+
+            reader = open_cameras(images=folders, fps={c.name: c.fps or scenario.meta["params"]["fps"] for c in rig.cameras})
+            frames = _detected_frames(rig, reader, detector, sinks)
+            what = f"detector {getattr(detector, 'path', 'blob')} at --imgsz {args.imgsz} on the rendered images"
+        else:
+            detections = read_detections(out / "detections.csv", rig, warn=_warn)
+            frames = detections.frames(rig, fill_gaps=True)
+            what = "the simulated detections"
+        progress = Progress(n_frames, enabled=_progress_enabled("auto", n_frames))
         with TracksWriter(out / "tracks.csv") as writer:
-            stats = track_frames(rig, detections.frames(rig, fill_gaps=True), config=config, writer=writer, sinks=sinks,
-                                 progress=Progress(n_frames, enabled=_progress_enabled("auto", n_frames)))
+            stats = track_frames(rig, frames, config=config, writer=writer, sinks=sinks, progress=progress)
     finally:
         for sink in sinks:
             sink.close()
-    print(f"demo: {len(scenario.truth.frame)} truth rows, {len(detections)} detections; tracked {stats.frames} frames "
-          f"in {stats.total_secs:.2f} s (tracker {stats.tracker_fps:.0f} frames/s), {stats.track_ids} track ids")
+    print(f"demo: tracked {stats.frames} frames from {what} in {stats.total_secs:.1f} s "
+          f"(tracker {stats.tracker_fps:.0f} frames/s), {stats.track_ids} track ids")
     origin = np.mean([c.center_world for c in rig.cameras], axis=0)
     summary = _evaluate_and_print(read_truth(out / "truth.csv"), read_tracks(out / "tracks.csv"), args, origin, brief=True)
     write_json_atomic(out / "eval.json", summary)
-    print(f"demo: files in {out}/ (rig.json, truth.csv, detections.csv, tracks.csv, eval.json"
-          + (", demo.rrd)" if sinks else ")"))
+    files = "rig.json, truth.csv, detections.csv" + (", images/, render_truth.csv" if from_images else "")
+    print(f"demo: files in {out}/ ({files}, tracks.csv, eval.json" + (", demo.rrd)" if sinks else ")"))
     if sinks:
         print(f"demo: open the recording with:  rerun {rrd}")
     return 0

@@ -38,7 +38,9 @@ def detect_frames(rig: Rig, reader: MultiCameraReader, detector: Detector, *, mi
                   progress=None) -> Iterator[tuple[FrameDetections, FrameSet]]:
     """Detect in all views of each frame at once; yield ``(FrameDetections, FrameSet)``.
 
-    Box centres and sizes are raw pixels, as the tracker and detections.csv expect.
+    Box centres and sizes are raw pixels, as the tracker and detections.csv expect: centres in
+    the rig's OpenCV convention (pixel k's centre at k), so half a pixel less than ``detection``'s
+    box coordinates.
     """
     check_cameras(rig, reader)
     for frame in reader:
@@ -48,7 +50,8 @@ def detect_frames(rig: Rig, reader: MultiCameraReader, detector: Detector, *, mi
         views = {}
         for name, det in zip(names, results):
             keep = det.scores >= min_score
-            views[name] = CameraDetections(det.centers_px[keep], det.sizes_px[keep], det.scores[keep])
+            # detection's pixel k spans [k, k + 1); the rig (OpenCV) puts pixel k's centre at k
+            views[name] = CameraDetections(det.centers_px[keep] - 0.5, det.sizes_px[keep], det.scores[keep])
         if progress is not None:
             progress.advance()
         yield FrameDetections(frame.index, frame.time_s, views), frame

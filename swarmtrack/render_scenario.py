@@ -9,8 +9,9 @@ and the drawn boxes to ``<out>/render_truth.csv``:
 
     frame,time_s,camera,drone_id,x1,y1,x2,y2,visible_fraction
 
-(raw pixels of the tight box of the drawn sprite; ``visible_fraction`` is the part not
-hidden by nearer drones, trees or the image edge). Deterministic by ``seed``.
+(raw pixels of the tight box of the drawn sprite, in ``detection``'s convention: pixel k spans
+[k, k + 1), so a box centre is the rig's OpenCV pixel coordinate + 0.5; ``visible_fraction``
+is the part not hidden by nearer drones, trees or the image edge). Deterministic by ``seed``.
 """
 
 from __future__ import annotations
@@ -117,7 +118,7 @@ def render_scenario(
             pos = truth.position[rows]
             ids = truth.drone_id[rows]
             depth = cam.to_camera(pos)[:, 2]
-            centers = cam.project(pos)
+            centers = cam.project(pos) + 0.5  # OpenCV pixel centres (k) -> detection's pixel areas (k + 0.5)
             spans = options.drone_size_m * cam.focal_px / depth
             rendered = _render_one(scenes[cam.name], centers, spans, depth, rngs[cam.name],
                                    [fl.at(f) for fl in flyers[cam.name]], yaw0[ids] + yaw_rate[ids] * f, squash[ids])

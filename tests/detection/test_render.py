@@ -58,3 +58,15 @@ def test_bad_inputs_are_named() -> None:
         render_frame(scene, np.zeros((2, 2)), np.ones(3), np.ones(2), rng)
     with pytest.raises(DetectionError, match="look-alike"):
         render_frame(scene, np.zeros((0, 2)), np.zeros(0), np.zeros(0), rng, lookalikes=[Lookalike("ufo", (5.0, 5.0), 4.0)])
+
+
+def test_sprite_coverage_is_centred_on_the_asked_point_to_a_tenth_of_a_pixel() -> None:
+    """Pixel k spans [k, k + 1): the coverage-weighted centroid of a drawn drone, with pixel
+    centres at k + 0.5, equals the centre asked for (a half-pixel slip would fail this)."""
+    from detection.render import drone_sprite
+
+    for c in ([40.3, 30.7], [12.0, 18.5], [25.75, 25.25]):
+        alpha, x0, y0 = drone_sprite(c, 14.0, yaw_rad=0.0, squash=1.0)
+        ys, xs = np.mgrid[0:alpha.shape[0], 0:alpha.shape[1]]
+        centroid = np.array([np.sum(alpha * (xs + x0 + 0.5)), np.sum(alpha * (ys + y0 + 0.5))]) / alpha.sum()
+        np.testing.assert_allclose(centroid, c, atol=0.1)

@@ -43,7 +43,7 @@ def test_simulate_track_eval_round_trip(flight: Path, tmp_path: Path, capsys) ->
 
 
 def test_demo_runs_and_writes_everything(tmp_path: Path) -> None:
-    r = _cli("demo", "--duration", "3", "--out", str(tmp_path / "demo"))
+    r = _cli("demo", "--from-detections", "--duration", "3", "--out", str(tmp_path / "demo"))
     assert r.returncode == 0, r.stderr
     for name in ("rig.json", "truth.csv", "detections.csv", "tracks.csv", "eval.json", "demo.rrd"):
         assert (tmp_path / "demo" / name).stat().st_size > 0, name

@@ -37,7 +37,7 @@ def test_images_and_boxes_follow_the_projection(occlusion) -> None:
         for f, d, box in zip(truth.frame[mine], truth.drone_id[mine], truth.boxes[mine]):
             row = np.flatnonzero((scenario.truth.frame == f) & (scenario.truth.drone_id == d))[0]
             centre = cam.project(scenario.truth.position[row][None])[0]
-            np.testing.assert_allclose((box[:2] + box[2:]) / 2, centre, atol=2.0)
+            np.testing.assert_allclose((box[:2] + box[2:]) / 2 - 0.5, centre, atol=1.0)  # pixel areas vs centres
             depth = cam.to_camera(scenario.truth.position[row][None])[0, 2]
             span = 0.35 * cam.focal_px / depth
             assert 0.3 * span <= max(box[2] - box[0], box[3] - box[1]) <= 1.3 * span + 2
