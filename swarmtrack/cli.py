@@ -170,6 +170,9 @@ def _add_render_options(p: argparse.ArgumentParser, *, demo: bool = False) -> No
     if not demo:
         g.add_argument("--render", action="store_true",
                        help="also draw every camera's images (images/<camera>/*.jpg) and render_truth.csv")
+    if not demo:
+        g.add_argument("--render-format", choices=("jpg", "mp4"), default="jpg",
+                       help="jpg: an image folder per camera (default); mp4: video/<camera>.mp4")
     g.add_argument("--sky", choices=SKY_CHOICES, help="sky for every camera (default: drawn from the seed)")
     g.add_argument("--lookalikes", type=int, default=2, help="birds, planes and helicopters per camera (default 2)")
 
@@ -288,8 +291,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
           f"detections.csv ({len(scenario.detections.frame)} rows)")
     if args.render:
         folders = _render(scenario, args, args.out)
-        sources = " ".join(f"--images {name}={folder}" for name, folder in folders.items())
-        print(f"rendered {len(folders)} cameras x {scenario.meta['n_frames']} frames into {args.out}/images/ "
+        kind = "--video" if args.render_format == "mp4" else "--images"
+        sources = " ".join(f"{kind} {name}={folder}" for name, folder in folders.items())
+        print(f"rendered {len(folders)} cameras x {scenario.meta['n_frames']} frames into {args.out}/ "
               f"and render_truth.csv; track them with:\n  swarmtrack track --rig {args.out}/rig.json {sources} "
               f"--out {args.out}/tracks.csv")
     return 0
@@ -302,7 +306,7 @@ def _render(scenario, args: argparse.Namespace, out: Path) -> dict:
     from swarmtrack.render_scenario import RenderOptions, render_scenario
 
     options = RenderOptions(drone_size_m=float(scenario.meta["params"]["drone_size_m"]), sky=args.sky,
-                            lookalikes=args.lookalikes)
+                            lookalikes=args.lookalikes, fmt=getattr(args, "render_format", "jpg"))
     n = int(scenario.meta["n_frames"])
     progress = Progress(n, enabled=_progress_enabled("auto", n), label="render")
     occlusions = [Occlusion(**o) for o in scenario.meta["occlusions"]]
@@ -460,6 +464,13 @@ def _video_frames(args: argparse.Namespace, rig, sinks):
     return _detected_frames(rig, reader, detector, sinks), reader.frame_count
 
 
+def _kept(frames, into: list):
+    """Pass frames through, keeping each in ``into``."""
+    for fd in frames:
+        into.append(fd)
+        yield fd
+
+
 def _detected_frames(rig, reader, detector, sinks):
     """Detections of every frame read; each image also goes, JPEG-encoded, to the sinks that show images."""
     import cv2
@@ -613,7 +624,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             from detection.video import open_cameras
 
             reader = open_cameras(images=folders, fps={c.name: c.fps or scenario.meta["params"]["fps"] for c in rig.cameras})
-            frames = _detected_frames(rig, reader, detector, sinks)
+            seen: list = []
+            frames = _kept(_detected_frames(rig, reader, detector, sinks), seen)
             what = f"detector {getattr(detector, 'path', 'blob')} at --imgsz {args.imgsz} on the rendered images"
         else:
             detections = read_detections(out / "detections.csv", rig, warn=_warn)
@@ -625,6 +637,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     finally:
         for sink in sinks:
             sink.close()
+    if from_images:  # detections.csv then holds what the tracker saw: the detector's boxes
+        from swarmtrack.detect_pipeline import detection_columns
+        from swarmtrack.formats import write_detections
+
+        write_detections(out / "detections.csv", detection_columns(rig, seen), rig)
     print(f"demo: tracked {stats.frames} frames from {what} in {stats.total_secs:.1f} s "
           f"(tracker {stats.tracker_fps:.0f} frames/s), {stats.track_ids} track ids")
     origin = np.mean([c.center_world for c in rig.cameras], axis=0)

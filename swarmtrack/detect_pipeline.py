@@ -8,7 +8,7 @@ and yields the tracker's ``FrameDetections`` (with the images, for sinks that sh
 
 from __future__ import annotations
 
-from typing import Iterator
+from typing import Iterable, Iterator
 
 import numpy as np
 
@@ -59,11 +59,18 @@ def detect_frames(rig: Rig, reader: MultiCameraReader, detector: Detector, *, mi
 
 def detect_video_to_detections(rig: Rig, reader: MultiCameraReader, detector: Detector, *, min_score: float = 0.0,
                                progress=None) -> dict[str, np.ndarray]:
-    """All detections of a recording as detections.csv columns: ``frame`` (D,), ``time_s`` (D,) s,
-    ``camera`` (D,) str, ``centers_px`` (D, 2), ``sizes_px`` (D, 2) raw px, ``scores`` (D,)."""
+    """All detections of a recording as detections.csv columns (see ``detection_columns``)."""
+    return detection_columns(rig, (fd for fd, _ in detect_frames(rig, reader, detector, min_score=min_score,
+                                                                   progress=progress)))
+
+
+def detection_columns(rig: Rig, frames: Iterable[FrameDetections]) -> dict[str, np.ndarray]:
+    """Frames as detections.csv columns: ``frame`` (D,), ``time_s`` (D,) s, ``camera`` (D,) str,
+    ``centers_px`` (D, 2), ``sizes_px`` (D, 2) raw px, ``scores`` (D,); rig order, then score
+    order within a camera (``swarmtrack.formats.write_detections`` writes them)."""
     frame, time_s, camera, centers, sizes, scores = [], [], [], [], [], []
-    for fd, _ in detect_frames(rig, reader, detector, min_score=min_score, progress=progress):
-        for name in rig.names:  # rig order, then score order within a camera
+    for fd in frames:
+        for name in rig.names:
             view = fd.views.get(name)
             if view is None or len(view) == 0:
                 continue

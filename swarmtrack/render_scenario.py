@@ -4,8 +4,9 @@ For every rig camera and truth frame this draws the drones the camera sees (in f
 inside the image, not occluded by the scenario) over one sky per camera, with a
 rotor-to-rotor span of ``drone_size_m * f / depth`` px, plus a few look-alikes (birds,
 planes, helicopters) that fly straight across the view. Images go to
-``<out>/images/<camera>/<frame:06d>.jpg`` (read back with ``--images camera=folder``),
-and the drawn boxes to ``<out>/render_truth.csv``:
+``<out>/images/<camera>/<frame:06d>.jpg`` (read back with ``--images camera=folder``), or
+with ``fmt="mp4"`` to ``<out>/video/<camera>.mp4`` (MPEG-4 Part 2 at the rig's frame rate;
+``--video camera=file``), and the drawn boxes to ``<out>/render_truth.csv``:
 
     frame,time_s,camera,drone_id,x1,y1,x2,y2,visible_fraction
 
@@ -62,12 +63,14 @@ def _flyers(width: int, height: int, n: int, n_frames: int, rng: np.random.Gener
 @dataclass(frozen=True)
 class RenderOptions:
     """``sky``: one of ``detection.render.SKY_KINDS`` for every camera (None: drawn from the seed);
-    ``lookalikes``: non-drone flyers per camera; ``quality``: JPEG quality 1-100."""
+    ``lookalikes``: non-drone flyers per camera; ``quality``: JPEG quality 1-100; ``fmt``:
+    ``"jpg"`` (an image folder per camera) or ``"mp4"`` (a video file per camera)."""
 
     drone_size_m: float = 0.35
     sky: str | None = None
     lookalikes: int = 2
     quality: int = 92
+    fmt: str = "jpg"
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.drone_size_m) and self.drone_size_m > 0):
@@ -78,13 +81,49 @@ class RenderOptions:
             raise InputError(f"render: look-alikes per camera must be an integer in [0, 100], got {self.lookalikes!r}")
         if not (isinstance(self.quality, int) and 1 <= self.quality <= 100):
             raise InputError(f"render: JPEG quality must be an integer in [1, 100], got {self.quality!r}")
+        if self.fmt not in ("jpg", "mp4"):
+            raise InputError(f"render: format must be jpg or mp4, got {self.fmt!r}")
+
+
+class _ImageFolder:
+    def __init__(self, folder: Path, quality: int) -> None:
+        self.path, self.quality = folder, quality
+        _make_dir(folder)
+
+    def write(self, frame: int, image: np.ndarray) -> None:
+        _write_jpeg(self.path / f"{frame:06d}.jpg", image, self.quality)
+
+    def close(self) -> None:
+        pass
+
+
+class _VideoFile:
+    def __init__(self, path: Path, fps: float, size: tuple[int, int]) -> None:
+        _make_dir(path.parent)
+        self.path = path
+        self._writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), size)
+        if not self._writer.isOpened():
+            raise InputError(f"{path}: cannot open an mp4 video writer (OpenCV without FFmpeg?)")
+
+    def write(self, frame: int, image: np.ndarray) -> None:
+        self._writer.write(image)
+
+    def close(self) -> None:
+        self._writer.release()
+
+
+def _make_dir(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"{folder}: cannot create folder: {err.strerror or err}") from None
 
 
 def render_scenario(
     rig: Rig, truth: TruthTable, out: Path, *, seed: int, options: RenderOptions = RenderOptions(),
     occlusions: Sequence[Occlusion] = (), progress: Callable[[], None] | None = None,
 ) -> dict[str, Path]:
-    """Render every truth frame for every camera; returns camera name -> image folder.
+    """Render every truth frame for every camera; returns camera name -> image folder (or video file).
 
     Truth frames must be 0, 1, 2, ... (one image per frame, so an image folder read at the
     rig's fps gives back the truth times).
@@ -98,17 +137,29 @@ def render_scenario(
     n_drones = int(truth.drone_id.max()) + 1 if len(truth) else 0
     yaw0, yaw_rate = root.uniform(0, np.pi, n_drones), root.uniform(-0.02, 0.02, n_drones)  # rad, rad/frame
     squash = root.uniform(0.35, 0.8, n_drones)
-    folders, scenes, flyers, rngs = {}, {}, {}, {}
+    scenes, flyers, rngs, sinks = {}, {}, {}, {}
+    fps = float(1.0 / np.median(np.diff(np.unique(truth.time_s)))) if frames.size > 1 else 30.0
     for k, cam in enumerate(rig.cameras):
         rng = np.random.default_rng([int(seed), 0x52454E44, k])
         scenes[cam.name] = make_scene(cam.width, cam.height, rng, kind=sky_kind)
         flyers[cam.name] = _flyers(cam.width, cam.height, options.lookalikes, frames.size, rng)
         rngs[cam.name] = rng
-        folders[cam.name] = out / "images" / cam.name
-        try:
-            folders[cam.name].mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise InputError(f"{folders[cam.name]}: cannot create folder: {err.strerror or err}") from None
+        if options.fmt == "mp4":
+            sinks[cam.name] = _VideoFile(out / "video" / f"{cam.name}.mp4", cam.fps or fps, (cam.width, cam.height))
+        else:
+            sinks[cam.name] = _ImageFolder(out / "images" / cam.name, options.quality)
+    try:
+        rows_out = _render_all(rig, truth, frames, seen, scenes, flyers, rngs, sinks, options, yaw0, yaw_rate, squash,
+                               progress)
+    finally:
+        for sink in sinks.values():
+            sink.close()
+    _write_csv_atomic(out / "render_truth.csv", RENDER_TRUTH_COLUMNS, rows_out)
+    return {name: sink.path for name, sink in sinks.items()}
+
+
+def _render_all(rig, truth, frames, seen, scenes, flyers, rngs, sinks, options, yaw0, yaw_rate, squash,  # type: ignore[no-untyped-def]
+                progress) -> list[list[object]]:
     starts = np.searchsorted(truth.frame, frames, side="left")
     ends = np.searchsorted(truth.frame, frames, side="right")
     rows_out: list[list[object]] = []
@@ -122,7 +173,7 @@ def render_scenario(
             spans = options.drone_size_m * cam.focal_px / depth
             rendered = _render_one(scenes[cam.name], centers, spans, depth, rngs[cam.name],
                                    [fl.at(f) for fl in flyers[cam.name]], yaw0[ids] + yaw_rate[ids] * f, squash[ids])
-            _write_jpeg(folders[cam.name] / f"{f:06d}.jpg", rendered.image, options.quality)
+            sinks[cam.name].write(f, rendered.image)
             t = float(truth.time_s[a])
             for i, d in enumerate(ids.tolist()):
                 x1, y1, x2, y2 = rendered.boxes_xyxy_px[i].tolist()
@@ -130,8 +181,7 @@ def render_scenario(
                                  f"{rendered.visible_fraction[i]:.3f}"])
         if progress is not None:
             progress()
-    _write_csv_atomic(out / "render_truth.csv", RENDER_TRUTH_COLUMNS, rows_out)
-    return folders
+    return rows_out
 
 
 def _render_one(scene: SkyScene, centers, spans, depth, rng, lookalikes, yaw, squash):  # type: ignore[no-untyped-def]

@@ -678,7 +678,9 @@ class RerunLogger:
         self.rec.set_time(bp.FRAME_TIMELINE, sequence=int(frame))
         self.rec.set_time(bp.TIME_TIMELINE, duration=float(time_s))
         if isinstance(image, (bytes, bytearray)):
-            self.rec.log(bp.image_path(camera), rr.EncodedImage(contents=bytes(image)))
+            data = bytes(image)
+            media = "image/png" if data.startswith(b"\x89PNG") else "image/jpeg"
+            self.rec.log(bp.image_path(camera), rr.EncodedImage(contents=data, media_type=media))
         else:
             self.rec.log(bp.image_path(camera), rr.Image(image, color_model=color_model))
 

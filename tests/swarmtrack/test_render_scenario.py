@@ -84,3 +84,17 @@ def test_simulate_render_cli(tmp_path: Path, capsys) -> None:
     assert "--images left=" in capsys.readouterr().out
     assert len(list((out / "images" / "left").glob("*.jpg"))) == 2
     assert (out / "render_truth.csv").is_file()
+
+
+def test_simulate_render_mp4_reads_back_in_step(tmp_path: Path, capsys) -> None:
+    from detection.video import open_cameras
+
+    out = tmp_path / "v"
+    assert main(["simulate", "seed-airsim", "--duration", "0.5", "--fps", "10", "--render", "--render-format", "mp4",
+                 "--out", str(out)]) == 0
+    assert "--video left=" in capsys.readouterr().out
+    with open_cameras(videos={"left": out / "video" / "left.mp4", "right": out / "video" / "right.mp4"}) as reader:
+        frames = list(reader)
+    assert len(frames) == 5
+    np.testing.assert_allclose([f.time_s for f in frames], np.arange(5) / 10.0, atol=1e-6)
+    assert frames[0].images["left"].shape == (1080, 1920, 3)
