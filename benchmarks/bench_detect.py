@@ -138,6 +138,35 @@ def drone_net_map(model: Path, folder: Path, args: argparse.Namespace) -> float:
     return ap
 
 
+def lookalikes(model: Path, args: argparse.Namespace) -> float:
+    """Share of birds, planes and helicopters (10-60 px) the model fires on, on drone-free rendered skies."""
+    from detection.evaluation import iou_matrix
+    from detection.render import LOOKALIKE_KINDS, Lookalike
+
+    rng = np.random.default_rng(11)
+    det = OnnxYoloDetector(model, conf=0.25, imgsz=args.rendered_imgsz, threads=args.threads)
+    fired = {k: [0, 0] for k in LOOKALIKE_KINDS}
+    elsewhere = 0
+    for _ in range(args.lookalike_frames):
+        scene = make_scene(1920, 1080, rng)
+        items = [Lookalike(str(rng.choice(LOOKALIKE_KINDS)), tuple(rng.uniform((60, 60), (1860, 900))),
+                           float(np.exp(rng.uniform(np.log(10), np.log(60)))), float(rng.uniform(-0.5, 0.5)))
+                 for _ in range(8)]
+        image = render_frame(scene, np.zeros((0, 2)), np.zeros(0), np.zeros(0), rng, lookalikes=items).image
+        boxes = det.detect([image])[0].boxes_xyxy_px
+        around = np.array([[x - s, y - s, x + s, y + s] for (x, y), s in ((it.center_px, 0.6 * it.span_px) for it in items)])
+        hit = iou_matrix(boxes, around) > 0.05 if len(boxes) else np.zeros((0, len(items)), bool)
+        for j, it in enumerate(items):
+            fired[it.kind][0] += int(hit[:, j].any())
+            fired[it.kind][1] += 1
+        elsewhere += int(np.sum(~hit.any(axis=1)))
+    total = sum(v[0] for v in fired.values()) / max(sum(v[1] for v in fired.values()), 1)
+    parts = ", ".join(f"{k} {v[0]}/{v[1]}" for k, v in fired.items())
+    print(f"look-alikes on drone-free skies ({args.lookalike_frames} frames, --imgsz {args.rendered_imgsz}): "
+          f"fired on {total:.1%} ({parts}); {elsewhere} other false alarms")
+    return total
+
+
 def _cli(*argv: str) -> str:
     cmd = [sys.executable, "-m", "swarmtrack.cli", *argv]
     done = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
@@ -170,6 +199,7 @@ def rendered(model: Path, args: argparse.Namespace) -> dict:
     with open(det_csv, newline="") as fh:
         for row in csv.DictReader(fh):
             cx, cy, w, h = (float(row[k]) for k in ("cx", "cy", "w", "h"))
+            cx, cy = cx + 0.5, cy + 0.5  # detections.csv: OpenCV pixel centres; render_truth.csv: pixel areas
             dets.setdefault((int(row["frame"]), row["camera"]), []).append([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2])
     side = np.maximum(truth.boxes[:, 2] - truth.boxes[:, 0], truth.boxes[:, 3] - truth.boxes[:, 1])
     counted_all = (side >= 10) & (truth.visible >= 0.5)
@@ -207,6 +237,7 @@ def main() -> int:
     p.add_argument("--rendered-imgsz", type=int, default=1920, help="input size for rendered 1920x1080 frames")
     p.add_argument("--seed", type=int, default=1, help="swarm-50 seed (default 1)")
     p.add_argument("--duration", type=float, default=10.0, help="swarm-50 seconds (default 10)")
+    p.add_argument("--lookalike-frames", type=int, default=30, help="drone-free frames with 8 look-alikes each")
     p.add_argument("--work", default="/tmp/swarmtrack-bench-detect", help="folder for rendered flights (reused)")
     args = p.parse_args()
     tmp = tempfile.TemporaryDirectory()
@@ -222,6 +253,7 @@ def main() -> int:
     if args.drone_net:
         drone_net_map(model, args.drone_net, args)
     if args.rendered:
+        lookalikes(model, args)
         rendered(model, args)
     return 0
 
