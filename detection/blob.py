@@ -7,7 +7,12 @@ the local sky without it, so the black-hat ``closing - image`` (top-hat
 ``image - opening``) is a local background subtraction that leaves only compact
 features smaller than the element. Thresholding that response at a multiple of its
 robust noise level and grouping pixels into connected components gives the blobs;
-size and aspect filters drop specks, cloud edges and wires.
+size and aspect filters drop specks, cloud edges and wires. Cloud texture is the
+remaining trap: the gaps between bright cloud puffs are "dark compact features" too. So
+a blob must also stand out from the texture of its own background: its peak must exceed
+``texture_sigma`` times the local standard deviation of the background estimate (the
+closing or opening itself, over a window twice the element's size), which is near zero on
+clear sky and large inside broken cloud.
 """
 
 from __future__ import annotations
@@ -39,6 +44,8 @@ class BlobConfig:
     min_area_px, max_area_px : pixel count of a component (at half the threshold).
     max_aspect : longest over shortest side of its box.
     max_detections : at most this many per image, the strongest first.
+    texture_sigma : a blob's peak must exceed this many local standard deviations of the
+        background estimate around it (0 turns the test off).
     """
 
     polarity: str = "dark"
@@ -49,6 +56,7 @@ class BlobConfig:
     max_area_px: int = 4000
     max_aspect: float = 4.0
     max_detections: int = 200
+    texture_sigma: float = 3.0
 
     def __post_init__(self) -> None:
         if self.polarity not in POLARITIES:
@@ -60,12 +68,19 @@ class BlobConfig:
                 raise DetectionError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not 1 <= self.min_area_px <= self.max_area_px:
             raise DetectionError(f"need 1 <= min_area_px <= max_area_px, got {self.min_area_px} and {self.max_area_px}")
+        if not float(self.texture_sigma) >= 0:
+            raise DetectionError(f"texture_sigma must be >= 0, got {self.texture_sigma!r}")
         if self.max_detections < 1:
             raise DetectionError(f"max_detections must be >= 1, got {self.max_detections}")
 
 
 def blob_response(gray: np.ndarray, config: BlobConfig) -> np.ndarray:
     """(H, W) float32 response: how much darker (brighter) each pixel is than its local sky."""
+    return _response_and_background(gray, config)[0]
+
+
+def _response_and_background(gray: np.ndarray, config: BlobConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The response and the background estimate (closing for dark, opening for bright; float32)."""
     # Pad by replication: it keeps a sky gradient monotone up to the edge, and closing or
     # opening leaves monotone ramps unchanged, so the border gives no false response.
     # (morphologyEx's own borderType does not do this; its borders act as constants.)
@@ -73,12 +88,24 @@ def blob_response(gray: np.ndarray, config: BlobConfig) -> np.ndarray:
     smooth = cv2.copyMakeBorder(cv2.GaussianBlur(gray, (3, 3), 0), r, r, r, r, cv2.BORDER_REPLICATE)
     kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (config.kernel_px, config.kernel_px))
     out = np.zeros(smooth.shape, np.float32)
+    background = None
+    base = smooth.astype(np.float32)
     if config.polarity in ("dark", "both"):
-        out = np.maximum(out, cv2.morphologyEx(smooth, cv2.MORPH_BLACKHAT, kernel).astype(np.float32))
+        closed = cv2.morphologyEx(smooth, cv2.MORPH_CLOSE, kernel)
+        out = np.maximum(out, closed.astype(np.float32) - base)  # = black-hat
+        background = closed
     if config.polarity in ("bright", "both"):
-        out = np.maximum(out, cv2.morphologyEx(smooth, cv2.MORPH_TOPHAT, kernel).astype(np.float32))
-    out = out[r:-r, r:-r]
-    return out
+        opened = cv2.morphologyEx(smooth, cv2.MORPH_OPEN, kernel)
+        out = np.maximum(out, base - opened.astype(np.float32))  # = top-hat
+        background = opened if background is None else np.maximum(background, opened)
+    return out[r:-r, r:-r], background[r:-r, r:-r].astype(np.float32)
+
+
+def background_texture(background: np.ndarray, window_px: int) -> np.ndarray:
+    """(H, W) float32 local standard deviation of ``background`` over a ``window_px`` square."""
+    m = cv2.boxFilter(background, -1, (window_px, window_px), borderType=cv2.BORDER_REPLICATE)
+    m2 = cv2.boxFilter(background * background, -1, (window_px, window_px), borderType=cv2.BORDER_REPLICATE)
+    return np.sqrt(np.maximum(m2 - m * m, 0.0))
 
 
 def response_threshold(gray: np.ndarray, config: BlobConfig) -> float:
@@ -137,6 +164,16 @@ class BlobDetector:
             if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
                 raise DetectionError(f"image {k} must be (H, W, 3) uint8 BGR or (H, W) grey, got {img.shape} {img.dtype}")
             gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
-            response = blob_response(gray, self.config)
-            out.append(find_blobs(response, response_threshold(gray, self.config), self.config))
+            response, background = _response_and_background(gray, self.config)
+            threshold = response_threshold(gray, self.config)
+            blobs = find_blobs(response, threshold, self.config)
+            if self.config.texture_sigma > 0 and len(blobs):
+                texture = background_texture(background, 2 * self.config.kernel_px + 1)
+                h, w = gray.shape
+                col = np.clip(blobs.centers_px[:, 0].astype(int), 0, w - 1)
+                row = np.clip(blobs.centers_px[:, 1].astype(int), 0, h - 1)
+                peak = blobs.scores * threshold / (1.0 - blobs.scores)  # score = peak / (peak + threshold)
+                keep = peak > self.config.texture_sigma * texture[row, col]
+                blobs = Detections2D(blobs.boxes_xyxy_px[keep], blobs.scores[keep], blobs.class_ids[keep])
+            out.append(blobs)
         return out

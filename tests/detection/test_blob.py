@@ -77,3 +77,28 @@ def test_bad_config_is_named(kwargs: dict) -> None:
 def test_bad_image_is_named() -> None:
     with pytest.raises(DetectionError, match="image 0"):
         BlobDetector().detect([np.zeros((10, 10), np.float32)])
+
+
+def test_cloud_texture_test_cuts_false_alarms_but_keeps_drones() -> None:
+    """On broken cloud the texture test removes most blobs of a drone-free sky, and keeps
+    nearly every drone the plain detector finds on the same skies."""
+    from detection.render import make_scene, render_frame
+
+    def found(detector, image, centers) -> int:
+        got = detector.detect([image])[0].centers_px
+        return int(np.sum(np.linalg.norm(got[:, None] - centers[None], axis=2).min(axis=0) < 3)) if len(got) else 0
+
+    plain_det, textured_det = BlobDetector(BlobConfig(texture_sigma=0)), BlobDetector()
+    plain, textured, plain_found, textured_found = 0, 0, 0, 0
+    for seed in range(4):
+        rng = np.random.default_rng(100 + seed)
+        scene = make_scene(640, 480, rng, kind="cloudy", tree_line=False, glare=False)
+        centers = rng.uniform((40, 40), (600, 440), (6, 2))
+        frame = render_frame(scene, centers, np.full(6, 12.0), np.full(6, 100.0), rng, noise_std=1.0)
+        empty = render_frame(scene, np.zeros((0, 2)), np.zeros(0), np.zeros(0), rng, noise_std=1.0)
+        plain += len(plain_det.detect([empty.image])[0])
+        textured += len(textured_det.detect([empty.image])[0])
+        plain_found += found(plain_det, frame.image, centers)
+        textured_found += found(textured_det, frame.image, centers)
+    assert plain >= 10 and textured <= plain / 2, (plain, textured)
+    assert plain_found >= 8 and textured_found >= 0.8 * plain_found, (plain_found, textured_found)
