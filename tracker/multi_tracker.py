@@ -12,7 +12,10 @@ Per frame (time from the frame's timestamp, never its index):
    coasting when unobserved → retired after ``max_coast_secs``; retired tracks stay
    re-acquirable for ``reacquire_secs``;
 5. leftover detections are matched across views (epipolar Hungarian) and triangulated into
-   tentative tracks, unless an existing track already explains them.
+   tentative tracks, unless an existing track already explains them; the detections of a
+   suspected ghost (a two-view track short of a third camera's view, or one whose stereo
+   pair the pairing-swap test of ``tracker.swap`` finds crossed) join the leftovers, and a
+   better explanation of them replaces it.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from tracker import imm, kalman
 from tracker.association import assign, gate_pairs_mahalanobis
 from tracker.config import TrackerConfig
 from tracker.motion import cv_process_noise, cv_transition
+from tracker.swap import SWAP_DRIFT, SWAP_THRESHOLD, crossed_tracks_log_likelihood, cusum, swap_log_likelihood
 from tracker.track_table import TrackTable
 from tracker.types import CameraDetections, FrameDetections, FrameResult, TrackEvent, TrackStatus
 from tracker.views import LeftoverMatcher
@@ -43,6 +47,7 @@ _TENTATIVE, _CONFIRMED, _COASTING = int(TrackStatus.TENTATIVE), int(TrackStatus.
 _GHOST_STREAK_FRAMES = 3  # frames short of a view before a two-view track's detections are pooled
 _MANOEUVRE_MPS2 = 19.6  # 2 g: the acceleration a drone may show beyond its motion model
 _SPLIT_STREAK_FRAMES = 2  # frames with one view before a track may be merged with another
+_SWAP_YOUNG_FRAMES = 30  # tracks this young are probed for a crossed partner (tracker.swap)
 
 
 class MultiDroneTracker:
@@ -68,6 +73,7 @@ class MultiDroneTracker:
             min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m, size_ratio_sigma=cfg.size_ratio_sigma,
             size_range_m=(cfg.min_drone_size_m, cfg.max_drone_size_m),
         )
+        self._pair_F = {(a, b): F for a, b, F in self._matcher.pairs}
         self._imm = replace(cfg.imm, cv_accel_std_mps2=cfg.accel_std_mps2) if cfg.motion == "imm" else None
         self._tracks = TrackTable.empty(cfg.n_models)
         self._dormant = TrackTable.empty(cfg.n_models)  # retired confirmed tracks
@@ -97,6 +103,7 @@ class MultiDroneTracker:
         masks = self._apply_merge(merge, masks, frame.frame, t, events)
         ids_assigned = self._tracks.ids.copy()
         self._pre_streak, self._pre_status = self._tracks.short_streak, self._tracks.status
+        self._pre_swap, self._pre_n_frames = self._tracks.swap_score, self._tracks.n_frames
         events += self._lifecycle(frame.frame, t, masks, merge.delete)
         alive = self._alive_rows
         assigned = (merge.assigned_dets if merge.assigned_dets is not None else track_dets).copy()
@@ -105,11 +112,16 @@ class MultiDroneTracker:
         assigned[dead] = -1  # detections of tracks deleted this frame are free again
         assignments = self._assignment_map(views, assigned, ids_assigned, alive)
         holders = self._two_view_holders(assigned, projections, views, alive)
+        swapping = self._swap_suspects(assigned, views, alive)
+        holders |= swapping
         owner = np.full(assigned.shape, -1, dtype=np.int64)  # post-lifecycle row holding a contested detection
+        swap_rows = None
         if holders.any():
             post_row = np.full(assigned.shape[0], -1, dtype=np.int64)
             post_row[alive] = np.arange(alive.size)
             owner[holders] = post_row[holders][:, None]
+            swap_rows = np.zeros(alive.size, bool)
+            swap_rows[post_row[swapping]] = True
             free = assigned.copy()
             free[holders] = -1  # their detections go back into the pool
         else:
@@ -117,7 +129,8 @@ class MultiDroneTracker:
         leftovers = self._leftovers(views, free)
         contested = [None if idx is None or not holders.any() else self._owner_of(idx, owner[:, v], assigned[:, v])
                      for v, idx in enumerate(leftovers)]
-        candidates, n_new, removed = self._spawn(frame.frame, t, leftovers, contested, views, events, assignments)
+        candidates, n_new, removed = self._spawn(frame.frame, t, leftovers, contested, views, events, assignments,
+                                                 swap_rows)
         keep_rows = ~removed
         nis = np.concatenate([nis[alive][keep_rows], np.full(n_new, np.nan)])
         nis_dof = np.concatenate([nis_dof[alive][keep_rows], np.zeros(n_new, np.int64)])
@@ -608,6 +621,76 @@ class MultiDroneTracker:
         # A real drone misses one camera now and then; a ghost lacks its third view for good.
         return is_alive & short & (streak >= _GHOST_STREAK_FRAMES) & (self._pre_status == _CONFIRMED)
 
+    def _swap_suspects(self, assigned: np.ndarray, views, alive: np.ndarray) -> np.ndarray:
+        """(N,) rows (pre-lifecycle) of live two-view tracks whose pairing-swap CUSUM
+        (``tracker.swap``) crossed its threshold this frame; updates every live track's score.
+
+        Only frames with exactly two cameras: with a third, ``_two_view_holders`` covers
+        ghosts. Cost per frame: epipolar distances of the two-view tracks to the leftovers
+        (N × a few) and of the young tracks to all (N_young × N, start-up only); nothing
+        when neither applies and no score is pending.
+        """
+        N = assigned.shape[0]
+        out = np.zeros(N, bool)
+        score = self._pre_swap
+        delivered = [(v, dets, ideal) for v, dets, ideal in views if len(dets)]
+        has_free = has_young = False
+        if N and len(views) == 2 and len(delivered) == 2:
+            (a, dets_a, ideal_a), (b, dets_b, ideal_b) = delivered
+            free_a, free_b = self._free(assigned[:, a], len(dets_a)), self._free(assigned[:, b], len(dets_b))
+            has_free = free_a.size > 0 and free_b.size > 0
+            has_young = bool(np.any(self._pre_n_frames <= _SWAP_YOUNG_FRAMES))
+        if N == 0 or not (has_free or has_young or np.any(score > 0)):
+            return out
+        new = np.maximum(score - SWAP_DRIFT, 0.0)
+        if has_free or has_young:
+            is_alive = np.zeros(N, bool)
+            is_alive[alive] = True
+            got = assigned >= 0
+            rows = np.flatnonzero(is_alive & got[:, a] & got[:, b])
+        if (has_free or has_young) and rows.size:
+            ha, hb = assigned[rows, a], assigned[rows, b]
+            size_a, size_b = _box_size(dets_a.sizes_px), _box_size(dets_b.sizes_px)
+            F, sig, g2 = self._pair_F[(a, b)], self._matcher.epipolar_sigma_px, self._matcher.epipolar_gate2
+            llr, found = np.zeros(rows.size), np.zeros(rows.size, bool)
+            if has_free:
+                def admissible_ab(n, k):
+                    return self._matcher.admissible_pairs(a, b, ideal_a[ha[n]], ideal_b[free_b[k]], size_a[ha[n]],
+                                                          size_b[free_b[k]])
+
+                def admissible_ba(n, k):
+                    return self._matcher.admissible_pairs(a, b, ideal_a[free_a[k]], ideal_b[hb[n]], size_a[free_a[k]],
+                                                          size_b[hb[n]])
+
+                llr, found = swap_log_likelihood(F, ideal_a[ha], ideal_b[hb], ideal_a[free_a], ideal_b[free_b],
+                                                 sigma_d_px=sig, gate2=g2,
+                                                 admissible_ab=admissible_ab, admissible_ba=admissible_ba)
+            partner = np.full(rows.size, -1, dtype=np.int64)
+            young = np.flatnonzero(self._pre_n_frames[rows] <= _SWAP_YOUNG_FRAMES)
+            if young.size:
+                def admissible_held(n, m):
+                    return self._matcher.admissible_pairs(a, b, ideal_a[ha[n]], ideal_b[hb[m]], size_a[ha[n]], size_b[hb[m]])
+
+                llr_x, partner = crossed_tracks_log_likelihood(F, ideal_a[ha], ideal_b[hb], young, sigma_d_px=sig,
+                                                               gate2=g2, admissible=admissible_held)
+                crossed = (partner >= 0) & (~found | (llr_x > llr))
+                llr, found = np.where(crossed, llr_x, llr), found | crossed
+                partner = np.where(crossed, partner, -1)
+            new[rows] = cusum(score[rows], llr, found)
+            hit = new[rows] >= SWAP_THRESHOLD
+            hit[partner[hit & (partner >= 0)]] = True  # a crossed pair is re-paired together
+            out[rows] = hit
+            new[out] = 0.0  # the evidence is spent on one re-pairing attempt
+        self._tracks = self._tracks.with_(swap_score=new[alive])
+        return out
+
+    @staticmethod
+    def _free(col: np.ndarray, n_dets: int) -> np.ndarray:
+        """Indices of one view's detections that no track holds (``col``: a column of ``assigned``)."""
+        taken = np.zeros(n_dets, bool)
+        taken[col[col >= 0]] = True
+        return np.flatnonzero(~taken)
+
     @staticmethod
     def _owner_of(idx: np.ndarray, owner_col: np.ndarray, assigned_col: np.ndarray) -> np.ndarray:
         """Post-lifecycle row holding each pooled detection ``idx`` of one view (-1: free)."""
@@ -618,9 +701,10 @@ class MultiDroneTracker:
             out = np.fromiter((lookup.get(int(i), -1) for i in idx), dtype=np.int64, count=idx.size)
         return out
 
-    def _spawn(self, frame: int, t: float, leftovers, contested, views, events, assignments):
+    def _spawn(self, frame: int, t: float, leftovers, contested, views, events, assignments, swap_rows=None):
         """Start tentative tracks from the pooled detections; returns (candidates, n_born, removed)
-        where ``removed`` (post-lifecycle rows) are two-view tracks a three-view drone replaced."""
+        where ``removed`` (post-lifecycle rows) are two-view tracks a three-view drone replaced, or
+        (``swap_rows``, post-lifecycle) crossed pairs whose two detections both went to new pairs."""
         removed = np.zeros(len(self._tracks), bool)
         ideal_by_view = {v: ideal for v, _, ideal in views}
         left_px = [None if idx is None else ideal_by_view[v][idx] for v, idx in enumerate(leftovers)]
@@ -645,13 +729,24 @@ class MultiDroneTracker:
         steals = (owners != -1).any(axis=1) & ~(owners == -2).any(axis=1)
         owners[owners == -2] = -1
         uses_held = (owners >= 0).any(axis=1)
-        keep = ~self._explained(cand.positions_world, cand.covariances, t) & (~uses_held | (steals & (n_views >= 3)))
+        # A swap suspect's detections may go to two-view pairs: re-pairing them is the test.
+        swap_steal = np.zeros(K, bool)
+        if swap_rows is not None and swap_rows.any():
+            swap_steal = steals & np.all((owners < 0) | swap_rows[np.maximum(owners, 0)], axis=1)
+        keep = ~self._explained(cand.positions_world, cand.covariances, t) \
+            & (~uses_held | (steals & ((n_views >= 3) | swap_steal)))
+        if swap_steal.any():
+            for r in np.unique(owners[swap_steal & keep][owners[swap_steal & keep] >= 0]):
+                users = keep & (owners == r).any(axis=1)
+                if users.sum() < 2:  # one of its detections found no new partner: the pair stands
+                    keep &= ~users
         if not np.any(keep):
             return cand, 0, removed
         removed[np.unique(owners[keep][owners[keep] >= 0])] = True
         for r in np.flatnonzero(removed):
-            events.append(TrackEvent(t, frame, int(self._tracks.ids[r]), "deleted",
-                                     "ghost: two of its views belong to a drone seen by three cameras"))
+            why = ("ghost: its stereo pair is two drones crossed (pairing swap)" if swap_rows is not None and swap_rows[r]
+                   else "ghost: two of its views belong to a drone seen by three cameras")
+            events.append(TrackEvent(t, frame, int(self._tracks.ids[r]), "deleted", why))
             for a in assignments.values():
                 a[a == self._tracks.ids[r]] = -1
         if removed.any():
@@ -668,7 +763,7 @@ class MultiDroneTracker:
         born = TrackTable(ids=ids, x=x, P=P, status=np.full(n, _TENTATIVE, np.int8),
                           born_s=np.full(n, t), last_update_s=np.full(n, t), hits=np.ones(n, np.int64),
                           n_frames=np.ones(n, np.int64), short_streak=np.zeros(n, np.int64),
-                          single_streak=np.zeros(n, np.int64), q_scale=np.ones(n),
+                          single_streak=np.zeros(n, np.int64), q_scale=np.ones(n), swap_score=np.zeros(n),
                           **self._new_models(x, P))
         self._tracks = self._tracks.concat(born)
         for k in range(n):
@@ -824,6 +919,11 @@ def _set_rows(a: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray
     out = a.copy()
     out[rows] = values
     return out
+
+
+def _box_size(sizes_px: np.ndarray) -> np.ndarray:
+    """(n,) box size ``sqrt(w h)`` (px) of (n, 2) box sizes, the stereo size cue's measure."""
+    return np.sqrt(sizes_px[:, 0] * sizes_px[:, 1])
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

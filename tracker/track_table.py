@@ -15,7 +15,8 @@ class TrackTable:
     frames since birth; ``short_streak`` counts consecutive frames in which the track got
     fewer views than it was predicted to be in (while still getting two), ``single_streak``
     consecutive frames with exactly one view, ``q_scale`` the track's adaptive process-noise
-    factor (1 when calm); times are
+    factor (1 when calm), ``swap_score`` the CUSUM of the evidence that its two-view pair is
+    two drones crossed (``tracker.swap``, log-likelihood units, 0 when none); times are
     seconds on the frames' clock. With an IMM, ``model_x (N, r, 9)``, ``model_P (N, r, 9, 9)``
     and ``mode_probs (N, r)`` hold each motion model's state ``[p, v, a]`` (r = 0 otherwise)
     and ``x``/``P`` are their combination.
@@ -32,6 +33,7 @@ class TrackTable:
     short_streak: np.ndarray
     single_streak: np.ndarray
     q_scale: np.ndarray
+    swap_score: np.ndarray
     model_x: np.ndarray
     model_P: np.ndarray
     mode_probs: np.ndarray
@@ -43,6 +45,7 @@ class TrackTable:
             ids=np.zeros(0, np.int64), x=np.zeros((0, 6)), P=np.zeros((0, 6, 6)), status=np.zeros(0, np.int8),
             born_s=np.zeros(0), last_update_s=np.zeros(0), hits=np.zeros(0, np.int64), n_frames=np.zeros(0, np.int64),
             short_streak=np.zeros(0, np.int64), single_streak=np.zeros(0, np.int64), q_scale=np.zeros(0),
+            swap_score=np.zeros(0),
         )
 
     def __len__(self) -> int:

@@ -56,6 +56,8 @@ class LeftoverMatcher:
         self._size_sigma = size_ratio_sigma
         self._size_range_m = (float(size_range_m[0]), float(size_range_m[1]))
         self._epi_gate_sigmas = gate_sigmas
+        self.epipolar_sigma_px = pixel_sigma_px * np.sqrt(2.0)  # std of a true pair's symmetric epipolar distance
+        self.epipolar_gate2 = gate_sigmas**2  # gate on (distance / epipolar_sigma_px)²
         self._epi_gate_px = gate_sigmas * pixel_sigma_px * np.sqrt(2.0)
         # Third views are gated on the Mahalanobis distance of the reprojection (2 dof).
         self._reproj_gate2 = gate_sigmas**2
@@ -136,6 +138,19 @@ class LeftoverMatcher:
         cov = triangulation_covariance(self._projections[[a, b]], X, pixel_sigma_px=self._sigma)
         ok = np.all(np.isfinite(cov), axis=(1, 2))
         return ma[ok], mb[ok], X[ok], cov[ok]
+
+    def admissible_pairs(self, a: int, b: int, pa: np.ndarray, pb: np.ndarray, sa: np.ndarray | None = None,
+                         sb: np.ndarray | None = None) -> np.ndarray:
+        """(K,) whether each pair ``(pa[k], pb[k])`` (ideal px of views a, b) may be one drone:
+        its DLT point lies in front of both cameras, inside the admissible range and, with box
+        sizes ``sa``, ``sb`` ((K,) px, 0 = unknown), implies a plausible object size."""
+        if pa.shape[0] == 0:
+            return np.zeros(0, bool)
+        X = triangulate(self._projections[[a, b]], np.stack([pa, pb], axis=1), refine_iters=0)
+        ok = self._admissible(X, (a, b))
+        if sa is not None and sb is not None:
+            ok &= self._plausible_size(X, a, b, sa, sb)
+        return ok
 
     def _pair_candidates(self, a, b, F, pa, pb, sa=None, sb=None, others=None):
         dist = epipolar_distances(F, pa, pb)

@@ -1,0 +1,132 @@
+"""Pairing-swap test (tracker.swap): evidence that a two-view track's stereo pair is crossed."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from geometry.builders import parallel_stereo_rig
+from geometry.epipolar import epipolar_distances, fundamental_matrix
+from tracker import multi_tracker
+from tracker.config import TrackerConfig
+from tracker.multi_tracker import MultiDroneTracker
+from tracker.swap import (
+    SWAP_DRIFT,
+    crossed_tracks_log_likelihood,
+    cusum,
+    swap_log_likelihood,
+)
+from tracker.types import CameraDetections, FrameDetections, TrackStatus
+
+RIG = parallel_stereo_rig(baseline_m=1.0, focal_px=960.0, width=1920, height=1080)
+LEFT, RIGHT = RIG.cameras
+F = fundamental_matrix(LEFT, RIGHT)
+SIGMA_D = 0.5 * np.sqrt(2.0)
+GATE2 = 16.0
+
+
+def _always(n, k):
+    return np.ones(np.size(n), bool)
+
+
+def _px(cam, points):
+    return cam.project_ideal(np.asarray(points, float))
+
+
+# Two drones on one epipolar line (same height) but 1.5 px apart vertically: A at 12 m, B at 20 m.
+A, B = np.array([-1.0, 12.0, 0.0]), np.array([1.5, 20.0, 0.03])
+
+
+def test_crossed_pair_with_leftovers_favours_the_swap():
+    held_a, held_b = _px(LEFT, [B]), _px(RIGHT, [A])  # the ghost: B's left view with A's right view
+    free_a, free_b = _px(LEFT, [A]), _px(RIGHT, [B])
+    llr, found = swap_log_likelihood(F, held_a, held_b, free_a, free_b, sigma_d_px=SIGMA_D, gate2=GATE2,
+                                     admissible_ab=_always, admissible_ba=_always)
+    assert found[0]
+    d = epipolar_distances(F, held_a, held_b)[0, 0] / SIGMA_D
+    left = epipolar_distances(F, free_a, free_b)[0, 0] / SIGMA_D
+    assert np.isclose(llr[0], 0.5 * (d**2 + left**2))  # the swapped pairs are exact here
+    assert llr[0] > SWAP_DRIFT
+
+
+def test_true_pair_next_to_a_free_drone_does_not_favour_the_swap():
+    held_a, held_b = _px(LEFT, [A]), _px(RIGHT, [A])
+    free_a, free_b = _px(LEFT, [B]), _px(RIGHT, [B])  # a drone not yet tracked, its pair exact
+    llr, found = swap_log_likelihood(F, held_a, held_b, free_a, free_b, sigma_d_px=SIGMA_D, gate2=GATE2,
+                                     admissible_ab=_always, admissible_ba=_always)
+    assert found[0] and llr[0] < 0
+
+
+def test_no_swap_without_admissible_partners():
+    held_a, held_b = _px(LEFT, [B]), _px(RIGHT, [A])
+    free_a, free_b = _px(LEFT, [A]), _px(RIGHT, [B])
+    llr, found = swap_log_likelihood(F, held_a, held_b, free_a, free_b, sigma_d_px=SIGMA_D, gate2=GATE2,
+                                     admissible_ab=lambda n, k: np.zeros(np.size(n), bool), admissible_ba=_always)
+    assert not found[0] and llr[0] == 0.0
+    far = _px(LEFT, [A + [0, 0, 1.0]])  # 80 px off the epipolar line: outside the gate
+    _, found = swap_log_likelihood(F, held_a, held_b, far, free_b, sigma_d_px=SIGMA_D, gate2=GATE2,
+                                   admissible_ab=_always, admissible_ba=_always)
+    assert not found[0]
+
+
+def test_two_crossed_tracks_exchange_partners_and_true_ones_do_not():
+    held_a = _px(LEFT, [A, B, [3.0, 15.0, 2.0]])
+    crossed_b = _px(RIGHT, [B, A, [3.0, 15.0, 2.0]])  # tracks 0 and 1 crossed, track 2 alone
+    llr, partner = crossed_tracks_log_likelihood(F, held_a, crossed_b, np.array([0]), sigma_d_px=SIGMA_D,
+                                                 gate2=GATE2, admissible=_always)
+    assert partner.tolist() == [1, 0, -1]
+    assert llr[0] == llr[1] > SWAP_DRIFT
+    true_b = _px(RIGHT, [A, B, [3.0, 15.0, 2.0]])
+    llr, partner = crossed_tracks_log_likelihood(F, held_a, true_b, np.array([0, 1, 2]), sigma_d_px=SIGMA_D,
+                                                 gate2=GATE2, admissible=_always)
+    assert partner.tolist() == [1, 0, -1] and llr[0] < 0
+
+
+def test_cusum_accumulates_and_drifts_back_to_zero():
+    s = np.zeros(2)
+    for _ in range(5):
+        s = cusum(s, np.array([4.0, 0.5]), np.array([True, True]))
+    assert np.allclose(s, [5 * (4.0 - SWAP_DRIFT), 0.0])
+    s = cusum(s, np.array([9.0, 9.0]), np.array([False, False]))  # nothing found: only the drift
+    assert np.allclose(s, [5 * (4.0 - SWAP_DRIFT) - SWAP_DRIFT, 0.0])
+
+
+def _frames(seconds: float = 2.0, fps: float = 30.0, seed: int = 0):
+    """A and B hover on (nearly) one epipolar line; frame 0 has only B's left and A's right
+    detections, which pair into a ghost at ~4 m (the true pairs are not there to compete)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(int(seconds * fps)):
+        t = k / fps
+        pos = np.stack([A, B]) + 0.02 * np.sin(2 * t + np.array([[0.0], [1.0]]))
+        views = {}
+        for cam, keep in ((LEFT, [k > 0, True]), (RIGHT, [True, k > 0])):
+            px = cam.project(pos[keep]) + rng.normal(0.0, 0.5, (int(np.sum(keep)), 2))
+            views[cam.name] = CameraDetections(px, np.zeros((px.shape[0], 2)), np.ones(px.shape[0]))
+        out.append((FrameDetections(frame=k, time_s=t, views=views), pos))
+    return out
+
+
+def _run(frames):
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
+    return [tracker.step(f) for f, _ in frames]
+
+
+def test_a_start_up_ghost_is_replaced_by_the_two_drones():
+    frames = _frames()
+    results = _run(frames)
+    ghost = int(results[0].track_ids[0])
+    deleted = [e for r in results for e in r.events if e.track_id == ghost and e.kind == "deleted"]
+    assert deleted and "pairing swap" in deleted[0].reason and deleted[0].frame < 30
+    last, pos = results[-1], frames[-1][1]
+    confirmed = last.status == int(TrackStatus.CONFIRMED)
+    d = np.linalg.norm(last.states[confirmed, None, :3] - pos[None], axis=2)
+    assert confirmed.sum() == 2 and np.all(d.min(axis=0) < 0.2)  # one track on each drone, no ghost
+
+
+def test_without_the_swap_test_the_ghost_persists(monkeypatch):
+    """The scene above does need the swap test: the ghost holds its detections otherwise."""
+    monkeypatch.setattr(multi_tracker, "SWAP_THRESHOLD", np.inf)
+    frames = _frames()
+    results = _run(frames)
+    ghost = int(results[0].track_ids[0])
+    assert ghost in results[-1].track_ids[results[-1].reported()].tolist()

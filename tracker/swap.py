@@ -1,0 +1,191 @@
+"""Pairing-swap test for two-view tracks: is a track's stereo pair two drones crossed?
+
+With two cameras, two drones near one epipolar plane give four epipolar-consistent
+pairings of their four detections. When the new-track matcher picks the crossed pairing
+``(a₁, b₂)`` the track it starts is a ghost (at a wrong range, typically half or twice the
+true one) that holds one detection of each drone, every frame: the drones' other
+detections ``a₂``, ``b₁`` are left over, and since each pairs with a detection the ghost
+holds, no new track can take the true pairs ``(a₁, b₁)``, ``(a₂, b₂)``. Hovering drones keep
+this up indefinitely, and two views of one frame cannot tell the pairings apart.
+
+Their motion over several frames can: each drone moves off the shared epipolar plane on
+its own, so the crossed pair's epipolar residual grows while the true pairs' stays at the
+noise. Per frame and per two-view track, with squared epipolar distances normalised by
+their std ``σ_d = √2 σ`` (the leftover matcher's convention) and the epipolar gate ``G``
+(squared gate sigmas):
+
+    c_held = d²(a₁, b₂) + min(d²(a₂, b₁), G)     (the leftovers unpaired pay the gate)
+    c_swap = d²(a₁, b₁) + d²(a₂, b₂)              (a₂, b₁: the best admissible leftovers)
+
+and ``ℓ = (c_held - c_swap) / 2`` is the log-likelihood ratio of the swapped over the held
+pairing (Gaussian residuals). Evidence is accumulated by Page's CUSUM,
+``S ← max(0, S + ℓ - k)``, with a reference drift ``k`` that keeps chance coincidences
+(zero-mean ``ℓ``: clutter near an epipolar line, a drone near another's plane) from
+adding up; a frame without an admissible swap lets ``S`` fall by ``k``. When ``S`` reaches
+``h`` the track's detections are offered back to the new-track matcher, which re-pairs
+them with the leftovers if that explains more (Hungarian over the pooled detections).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from geometry.epipolar import epipolar_distances
+
+#: CUSUM reference drift per frame (log-likelihood units): above the ~0 mean of ``ℓ`` when
+#: the held pairing is right, well below its mean (3-10) for a ghost.
+SWAP_DRIFT = 1.0
+#: CUSUM decision threshold (log-likelihood units): a ghost crosses it in a few frames; a
+#: held pairing with ``ℓ`` at its noise (std ~2) practically never does.
+SWAP_THRESHOLD = 15.0
+
+Admissible = Callable[[np.ndarray, np.ndarray], np.ndarray]  # (held rows (K,), free rows (K,)) -> (K,) bool
+
+
+def swap_log_likelihood(
+    F: np.ndarray,
+    held_a: np.ndarray,
+    held_b: np.ndarray,
+    free_a: np.ndarray,
+    free_b: np.ndarray,
+    *,
+    sigma_d_px: float,
+    gate2: float,
+    admissible_ab: Admissible,
+    admissible_ba: Admissible,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per held pair, the log-likelihood ratio ``ℓ`` of swapping partners with leftovers.
+
+    Parameters
+    ----------
+    F : (3, 3) fundamental matrix of views a, b (``x_b^T F x_a = 0``, ideal pixels).
+    held_a, held_b : (N, 2) ideal pixels of the detections each track holds in a and b.
+    free_a, free_b : (La, 2), (Lb, 2) ideal pixels of the leftover detections of a and b.
+    sigma_d_px : std of the symmetric epipolar distance of a true pair (px).
+    gate2 : epipolar gate on the normalised squared distance (the unpaired leftovers' cost).
+    admissible_ab, admissible_ba : ``f(n (K,), k (K,)) -> (K,) bool``, whether the pair of
+        held a ``n`` with free b ``k`` (resp. free a ``k`` with held b ``n``) may be one drone
+        (positive depth, range, size); asked only about gated pairs.
+
+    Returns
+    -------
+    (llr (N,), found (N,) bool) : ``ℓ`` where ``found`` (both swapped pairs inside the gate
+    and admissible), 0 elsewhere.
+    """
+    N = held_a.shape[0]
+    llr, found = np.zeros(N), np.zeros(N, bool)
+    if N == 0 or free_a.shape[0] == 0 or free_b.shape[0] == 0:
+        return llr, found
+    s2 = sigma_d_px**2
+    d_ab = epipolar_distances(F, held_a, free_b) ** 2 / s2  # (N, Lb): held a with a free b
+    d_ba = epipolar_distances(F, free_a, held_b).T ** 2 / s2  # (N, La): a free a with held b
+    # Only rows with gated partners on both sides can swap: the admissibility checks
+    # (a triangulation each) are asked about those alone.
+    both = (d_ab < gate2).any(axis=1) & (d_ba < gate2).any(axis=1)
+    if not both.any():
+        return llr, found
+    j = _best_admissible(np.where(both[:, None], d_ab, np.inf), gate2, admissible_ab)
+    i = _best_admissible(np.where(both[:, None], d_ba, np.inf), gate2, admissible_ba)
+    found = (j >= 0) & (i >= 0)
+    rows = np.flatnonzero(found)
+    if rows.size == 0:
+        return llr, found
+    ii, jj = i[rows], j[rows]
+    d_held = _epipolar_rowwise(F, held_a[rows], held_b[rows]) ** 2 / s2
+    d_left = np.minimum(_epipolar_rowwise(F, free_a[ii], free_b[jj]) ** 2 / s2, gate2)
+    c_held = d_held + d_left
+    c_swap = d_ab[rows, jj] + d_ba[rows, ii]
+    llr[rows] = 0.5 * (c_held - c_swap)
+    return llr, found
+
+
+def crossed_tracks_log_likelihood(
+    F: np.ndarray,
+    held_a: np.ndarray,
+    held_b: np.ndarray,
+    probe: np.ndarray,
+    *,
+    sigma_d_px: float,
+    gate2: float,
+    admissible: Admissible,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per held pair, ``ℓ`` of exchanging partners with another held pair (two ghosts).
+
+    When the matcher crosses both pairings of two drones, each ghost track holds one
+    detection of each: tracks ``(a₁, b₂)`` and ``(a₂, b₁)``. Then
+    ``c_held = d²(a₁, b₂) + d²(a₂, b₁)``, ``c_swap = d²(a₁, b₁) + d²(a₂, b₂)`` and
+    ``ℓ = (c_held - c_swap) / 2``; both tracks get it.
+
+    Parameters
+    ----------
+    F, held_a, held_b, sigma_d_px, gate2 : as in :func:`swap_log_likelihood` (here ``held_*``
+        are all the two-view tracks of the pair of views).
+    probe : (P,) rows tested against every other row (the young tracks: a crossed pairing is
+        made by the new-track matcher, so one of the two ghosts is young); cost P × N.
+    admissible : ``f(n (K,), m (K,)) -> (K,) bool`` for the pair (held a of ``n``, held b of ``m``).
+
+    Returns
+    -------
+    (llr (N,), partner (N,)) : the best ``ℓ`` over admissible exchanges with both exchanged
+    pairs inside the gate, and the row it exchanges with (-1: none, ``ℓ`` = 0).
+    """
+    N = held_a.shape[0]
+    llr, partner = np.zeros(N), np.full(N, -1, dtype=np.int64)
+    if N < 2 or probe.size == 0:
+        return llr, partner
+    s2 = sigma_d_px**2
+    d_pm = epipolar_distances(F, held_a[probe], held_b) ** 2 / s2  # (P, N): probe's a with m's b
+    d_mp = epipolar_distances(F, held_a, held_b[probe]).T ** 2 / s2  # (P, N): m's a with probe's b
+    p, m = np.nonzero((d_pm < gate2) & (d_mp < gate2))
+    n = probe[p]
+    other = n != m
+    p, m, n = p[other], m[other], n[other]
+    if n.size == 0:
+        return llr, partner
+    ok = admissible(n, m) & admissible(m, n)
+    p, m, n = p[ok], m[ok], n[ok]
+    if n.size == 0:
+        return llr, partner
+    d_own = _epipolar_rowwise(F, held_a, held_b) ** 2 / s2
+    gain = 0.5 * (d_own[n] + d_own[m] - d_pm[p, m] - d_mp[p, m])
+    # Each track keeps its best exchange, whichever side of the probe it was on.
+    rows, cols, g = np.concatenate([n, m]), np.concatenate([m, n]), np.concatenate([gain, gain])
+    order = np.lexsort((-g, rows))
+    rows, cols, g = rows[order], cols[order], g[order]
+    first = np.ones(rows.size, bool)
+    first[1:] = rows[1:] != rows[:-1]
+    llr[rows[first]], partner[rows[first]] = g[first], cols[first]
+    return llr, partner
+
+
+def cusum(score: np.ndarray, llr: np.ndarray, found: np.ndarray) -> np.ndarray:
+    """Page's CUSUM step: ``max(0, S + ℓ - k)`` where a swap was found, ``max(0, S - k)`` elsewhere."""
+    return np.maximum(0.0, score + np.where(found, llr, 0.0) - SWAP_DRIFT)
+
+
+def _epipolar_rowwise(F: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> np.ndarray:
+    """(K,) symmetric epipolar distance (px) of the pairs ``(pa[k], pb[k])``: the diagonal of
+    ``geometry.epipolar.epipolar_distances`` without its (K, K) matrix."""
+    l_b = pa @ F[:, :2].T + F[:, 2]  # lines in b of the points of a
+    l_a = pb @ F[:2, :] + F[2, :]  # lines in a of the points of b
+    algebraic = np.abs(np.einsum("ki,ki->k", l_b[:, :2], pb) + l_b[:, 2])
+    return 0.5 * algebraic * (1.0 / np.maximum(np.hypot(l_b[:, 0], l_b[:, 1]), 1e-12)
+                              + 1.0 / np.maximum(np.hypot(l_a[:, 0], l_a[:, 1]), 1e-12))
+
+
+def _best_admissible(d2: np.ndarray, gate2: float, admissible: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
+    """(N,) column of the smallest gated, admissible entry of each row of ``d2`` (-1: none)."""
+    n, k = np.nonzero(d2 < gate2)
+    out = np.full(d2.shape[0], -1, dtype=np.int64)
+    if n.size == 0:
+        return out
+    ok = admissible(n, k)
+    n, k = n[ok], k[ok]
+    order = np.lexsort((d2[n, k], n))  # by row, then distance: the first of each row is its best
+    n, k = n[order], k[order]
+    first = np.ones(n.size, bool)
+    first[1:] = n[1:] != n[:-1]
+    out[n[first]] = k[first]
+    return out
