@@ -104,6 +104,8 @@ class OnnxYoloDetector:
         those not available here are skipped and CPU is always the fallback.
     layout : force an output layout (one of ``postprocess.LAYOUTS``) instead of recognising it.
     max_det : at most this many detections per image.
+    suppress_centred_inside : NMS also drops a box whose centre lies inside a higher-scoring
+        box of its class (offset duplicates of small objects; see ``postprocess.nms``).
 
     Images are ``(H, W, 3)`` uint8 BGR (OpenCV order) or ``(H, W)`` grey.
     """
@@ -111,7 +113,7 @@ class OnnxYoloDetector:
     def __init__(
         self, model_path: str | os.PathLike, *, conf: float = 0.25, nms: float = 0.45, imgsz: int | Sequence[int] = 640,
         classes: Sequence[int] | None = None, threads: int | None = None, providers: Sequence[str] | None = None,
-        layout: str | None = None, max_det: int = 300, rect: bool = True,
+        layout: str | None = None, max_det: int = 300, rect: bool = True, suppress_centred_inside: bool = True,
     ) -> None:
         self.path = Path(model_path)
         self.conf, self.iou = _check_fraction("conf", conf), _check_fraction("nms", nms)
@@ -121,6 +123,7 @@ class OnnxYoloDetector:
             raise DetectionError(f"max_det must be a positive integer, got {max_det!r}")
         self.classes = None if classes is None else tuple(int(c) for c in classes)
         self.max_det = max_det
+        self.suppress_centred_inside = bool(suppress_centred_inside)
         self._session = _session(self.path, threads, providers)
         self.metadata: dict[str, str] = dict(self._session.get_modelmeta().custom_metadata_map)
         self.names = _class_names(self.metadata)
@@ -207,7 +210,8 @@ class OnnxYoloDetector:
             outputs = [outputs[order[0]], outputs[order[1]]]
         return [
             detections_from_output(layout, [o[i] for o in outputs], lb, conf=self.conf, iou=self.iou,
-                                   classes=self.classes, max_det=self.max_det)
+                                   classes=self.classes, max_det=self.max_det,
+                                   suppress_centred_inside=self.suppress_centred_inside)
             for i, lb in enumerate(maps)
         ]
 

@@ -161,12 +161,15 @@ def select(
 
 def nms(
     boxes_xyxy: np.ndarray, scores: np.ndarray, class_ids: np.ndarray | None, iou_threshold: float,
-    *, max_det: int | None = None,
+    *, max_det: int | None = None, suppress_centred_inside: bool = False,
 ) -> np.ndarray:
     """Greedy class-aware non-maximum suppression.
 
     Boxes are visited by descending score (ties: input order); a box is kept unless its
-    IoU with an already kept box of the same class is ``> iou_threshold``.
+    IoU with an already kept box of the same class is ``> iou_threshold``, or, with
+    ``suppress_centred_inside``, its centre lies inside such a box. Small objects get
+    offset duplicate boxes whose IoU stays under any sensible threshold (a 3 px shift of
+    an 8 px box); for drones, which two views must pair, one box per blob is what counts.
 
     Returns
     -------
@@ -198,6 +201,9 @@ def nms(
         union = areas[i] + areas[i + 1:] - inter
         iou = np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
         suppressed[i + 1:] |= iou > iou_threshold
+        if suppress_centred_inside:
+            cx, cy = (rest[:, 0] + rest[:, 2]) / 2, (rest[:, 1] + rest[:, 3]) / 2
+            suppressed[i + 1:] |= (cx > b[i, 0]) & (cx < b[i, 2]) & (cy > b[i, 1]) & (cy < b[i, 3])
     return np.asarray(keep, dtype=np.int64)
 
 
@@ -261,7 +267,7 @@ def darknet_outputs(shapes: Sequence[tuple[int, ...]]) -> tuple[int, int] | None
 
 def detections_from_output(
     layout: str, outputs: Sequence[np.ndarray], lb: Letterbox, *, conf: float, iou: float,
-    classes: Sequence[int] | None = None, max_det: int = 300,
+    classes: Sequence[int] | None = None, max_det: int = 300, suppress_centred_inside: bool = False,
 ) -> Detections2D:
     """Decode one image's outputs (batch axis removed), filter, NMS, and map to raw pixels."""
     if layout == "nms":
@@ -278,6 +284,6 @@ def detections_from_output(
         else:
             raise DetectionError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
         boxes, scores, ids = best_class(boxes, cls, conf=conf, classes=classes)
-        keep = nms(boxes, scores, ids, iou, max_det=max_det)
+        keep = nms(boxes, scores, ids, iou, max_det=max_det, suppress_centred_inside=suppress_centred_inside)
     raw = lb.boxes_to_raw(boxes[keep])
     return Detections2D(raw, np.clip(scores[keep], 0.0, 1.0), ids[keep])
