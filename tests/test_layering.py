@@ -15,7 +15,7 @@ ALLOWED = {
     "detection": {"detection", "numpy", "cv2", "onnxruntime"},
     "tracker": {"tracker", "geometry", "numpy", "scipy", "filterpy"},
     "scenarios": {"scenarios", "geometry", "numpy", "scipy"},
-    "swarmtrack": OURS | {"numpy", "scipy", "rerun", "pyarrow", "cv2", "onnxruntime", "matplotlib", "sapient_msg", "orjson"},
+    "swarmtrack": OURS | {"numpy", "scipy", "rerun", "pyarrow", "cv2", "onnxruntime", "matplotlib", "sapient_msg", "orjson", "google"},  # google: protobuf (descriptors)
 }
 
 

@@ -222,3 +222,172 @@ def test_batched_report_ids_equal_make_ulid_per_message():
     ids = enc._report_ids(1_700_000_000_123_456_789, 40)
     expected = [make_ulid(1_700_000_000_123, (enc._report_salt << 32) | ((start + 1 + k) & 0xFFFFFFFF)) for k in range(40)]
     assert ids == expected and len(set(ids)) == 40
+
+
+# ----------------------------------------------------------------------------- direct wire encoding
+
+
+def _hard_result(K: int, rng: np.random.Generator, time_s: float) -> FrameResult:
+    """A frame with awkward values: zeros (positions, velocities, variances), negatives, huge
+    variances (long texts), all three track states."""
+    r = _result(0, time_s, rng.permutation(10 * K + 3)[:K] - 3, rng, status=rng.integers(0, 3, K))
+    if K >= 4:
+        r.states[0] = 0.0
+        r.covariances[0] = 0.0  # every σ 0.0: explicit-presence zeros
+        r.states[1, 3:] = -r.states[1, 3:]
+        r.covariances[2] *= 1e250  # σ ~ 1e125: texts over 127 bytes, multi-byte lengths
+        r.track_ids[3] = 2**40 + 7  # above 32 bits: the ULID keeps the low 32
+    return r
+
+
+def _encoder_pair(epoch_ns: int, seed: int = 5):
+    """Two encoders in the same state: one for ``encode``, one for ``encode_framed``."""
+    make = lambda: sapient.SapientEncoder(origin=ORIGIN, node_id="550e8400-e29b-41d4-a716-446655440000",
+                                          prediction_s=0.37, accel_std_mps2=2.5, epoch_utc_ns=epoch_ns,
+                                          rng=np.random.default_rng(seed))
+    return make(), make()
+
+
+@pytest.mark.parametrize("K", [0, 1, 2, 9, 300])
+@pytest.mark.parametrize("extras", ["none", "quality", "threat", "both"])
+@pytest.mark.parametrize("epoch_ns", [EPOCH_NS, 0, -3_500_000_001])
+def test_encode_framed_equals_the_binding_messages(K, extras, epoch_ns):
+    rng = np.random.default_rng(K * 31 + len(extras) + (epoch_ns & 0xFF))
+    ref_enc, fast_enc = _encoder_pair(epoch_ns)
+    for time_s in (0.0, 1.0, 12.345678901):  # 0.0 with epoch 0: an empty (but present) Timestamp
+        r = _hard_result(K, rng, time_s)
+        rows = rng.permutation(K)
+        quality = threat = None
+        if extras in ("quality", "both"):
+            quality = rng.uniform(0, 1, K)
+            quality[: min(K, 2)] = [0.0, 1 / 3][: min(K, 2)]  # 0.0 is sent: explicit presence
+        if extras in ("threat", "both"):
+            threat = rng.uniform(-2, 5, K)
+            threat[: min(K, 2)] = [0.0, -1e200][: min(K, 2)]
+        expected = ref_enc.encode(r, rows, quality=quality, threat_score=threat)
+        data = fast_enc.encode_framed(r, rows, quality=quality, threat_score=threat)
+        got = list(sapient.read_messages(io.BytesIO(data)))
+        assert len(got) == K
+        for g, e in zip(got, expected):
+            assert g == e, (g, e)
+        assert got == expected
+        assert data == b"".join(sapient.frame_bytes(m) for m in expected)  # byte for byte, too
+        _, m_lon = sapient.metres_per_degree(ORIGIN)
+        for msg, i in zip(got, rows):
+            rep = msg.detection_report
+            assert msg.timestamp.ToNanoseconds() == epoch_ns + round(time_s * 1e9)
+            assert rep.object_id == fast_enc.object_id(int(r.track_ids[i]))
+            assert rep.state == {TrackStatus.COASTING: "coasting", TrackStatus.TENTATIVE: "tentative"}.get(
+                int(r.status[i]), "")
+            assert rep.HasField("state") == (int(r.status[i]) != TrackStatus.CONFIRMED)
+            x, P = r.states[i], r.covariances[i]
+            assert rep.location.x_error * m_lon == pytest.approx(math.sqrt(P[0, 0]), rel=1e-9)
+            assert rep.location.HasField("z_error") and rep.location.z_error == math.sqrt(P[2, 2])
+            assert [rep.enu_velocity.east_rate, rep.enu_velocity.up_rate_error] == [x[3], math.sqrt(P[5, 5])]
+            info = [(t.type, t.value) for t in rep.track_info]
+            kinds = ["track_id"] + (["threat_score"] if threat is not None else []) + ["position_std_enu_m"]
+            assert [t for t, _ in info] == kinds and info[0][1] == str(int(r.track_ids[i]))
+            assert info[-1][1] == ",".join(f"{math.sqrt(P[j, j]):.4f}" for j in range(3))
+            if threat is not None:
+                assert info[1][1] == f"{threat[list(rows).index(i)]:.4f}"
+            assert rep.HasField("detection_confidence") == (quality is not None)
+            if quality is not None:
+                assert rep.detection_confidence == np.float32(quality[list(rows).index(i)])
+    assert fast_enc._reports == ref_enc._reports == 3 * K
+
+
+def test_encode_framed_reports_decode_to_the_tracks(tmp_path):
+    """The field-by-field checks of ``test_detection_reports_decode_to_the_tracks`` hold for the
+    framed bytes (which its sink writes) and for ``encode``'s messages alike."""
+    rng = np.random.default_rng(4)
+    ref_enc, fast_enc = _encoder_pair(EPOCH_NS)
+    r = _result(0, 0.5, [3, 5, 8, 9], rng, status=[1, 2, 1, 0])
+    q = np.array([0.0, 0.25, 1.0, 0.5])
+    ref = ref_enc.encode(r, np.arange(4), quality=q)
+    got = list(sapient.read_messages(io.BytesIO(fast_enc.encode_framed(r, np.arange(4), quality=q))))
+    assert got == ref
+    m_lat, m_lon = sapient.metres_per_degree(ORIGIN)
+    for msg, i in zip(got, range(4)):
+        rep = msg.detection_report
+        x, P = r.states[i], r.covariances[i]
+        lat, lon, h = _exact_enu_to_geodetic(x[None, :3], ORIGIN)
+        assert (rep.location.y - lat[0]) * m_lat == pytest.approx(0, abs=0.02)
+        assert (rep.location.x - lon[0]) * m_lon == pytest.approx(0, abs=0.02)
+        assert rep.location.z == pytest.approx(h[0], abs=0.01)
+        assert rep.location.coordinate_system == location_pb2.LOCATION_COORDINATE_SYSTEM_LAT_LNG_DEG_M
+        assert rep.location.datum == location_pb2.LOCATION_DATUM_WGS84_E
+        F = cv_transition(0.37)
+        P_pred = F @ P @ F.T + cv_process_noise(0.37, 2.5)
+        for j, name in enumerate(("x_error", "y_error", "z_error")):
+            value = getattr(rep.prediction_location.location, name) * (m_lon, m_lat, 1.0)[j]
+            assert value == pytest.approx(math.sqrt(P_pred[j, j]), rel=1e-9)
+        assert rep.prediction_location.predicted_timestamp.ToNanoseconds() == EPOCH_NS + 500_000_000 + 370_000_000
+        assert [c.type for c in rep.classification] == ["UAV"]
+        assert rep.HasField("detection_confidence") and rep.detection_confidence == q[i]
+        _decode_ulid(rep.report_id)
+
+
+def test_message_equality_catches_single_field_changes():
+    """The equality the wire tests rely on is strict: a last-bit change, a dropped explicit zero,
+    a reordered ``track_info`` all make messages unequal."""
+    enc = sapient.SapientEncoder(origin=ORIGIN, epoch_utc_ns=EPOCH_NS, rng=np.random.default_rng(0))
+    r = _result(0, 0.0, [1], np.random.default_rng(0))
+    (msg,) = enc.encode(r, np.arange(1), quality=np.zeros(1), threat_score=np.ones(1))
+    changes = [
+        lambda m: setattr(m.detection_report.location, "x", float(np.nextafter(m.detection_report.location.x, 0))),
+        lambda m: m.detection_report.ClearField("detection_confidence"),  # was an explicit 0.0
+        lambda m: m.detection_report.track_info[0].MergeFrom(m.detection_report.track_info[1]),
+        lambda m: m.detection_report.prediction_location.predicted_timestamp.ClearField("nanos") or setattr(
+            m.detection_report.prediction_location.predicted_timestamp, "nanos", 1),
+        lambda m: m.detection_report.enu_velocity.ClearField("up_rate"),
+    ]
+    for change in changes:
+        other = sapient_message_pb2.SapientMessage()
+        other.CopyFrom(msg)
+        assert other == msg
+        change(other)
+        assert other != msg
+
+
+def test_wire_heads_write_any_varint_width():
+    lead = b"\x0a\x00\x12\x03abc:"
+    sizes = np.array([5, 127, 128, 200, 16383, 16384, 3_000_000, 5])
+    rng = np.random.default_rng(1)
+    report, obj = (rng.integers(48, 90, (len(sizes), 26)).astype(np.uint8) for _ in range(2))
+    heads = sapient._heads(lead, sizes, report, obj)
+    for k, n in enumerate(sizes.tolist()):
+        varint = sapient._varint(n)
+        body = b"\x0a\x1a" + report[k].tobytes() + b"\x12\x1a" + obj[k].tobytes()
+        assert heads[k] == (len(lead) + len(varint) + n).to_bytes(4, "little") + lead + varint + body
+
+
+def test_varint_matches_the_binding():
+    for n in [0, 1, 127, 128, 300, 2**31 - 1, 2**63 - 1, -1, -(2**63)]:
+        msg = sapient_message_pb2.SapientMessage()
+        msg.timestamp.seconds = n
+        assert msg.timestamp.SerializeToString() == (b"\x08" + sapient._varint(n) if n else b"")
+
+
+def test_texts_format_as_f_strings():
+    values = np.array([0.0, -0.0, 1e300, -1e-300, np.nan, np.inf, -np.inf, 5e-5, 1.5e-4, 2.5e-5, 0.12345,
+                       -123456789.123456789, 1 / 3, 2.0**-1074])
+    assert sapient._texts("%.4f", values) == [f"{v:.4f}" for v in values.tolist()]
+    grid = values[:12].reshape(4, 3)
+    assert sapient._texts("%.4f,%.4f,%.4f", grid) == [",".join(f"{v:.4f}" for v in row) for row in grid.tolist()]
+    assert sapient._texts("%.4f", np.array([3, -2, 0])) == [f"{v:.4f}" for v in (3, -2, 0)]
+    assert sapient._texts("%.4f", np.zeros(0)) == []
+
+
+def test_a_changed_binding_fails_loudly():
+    location = sapient.location_pb2.Location.DESCRIPTOR
+    from google.protobuf.descriptor import FieldDescriptor as FD
+
+    assert sapient._field(location, "x", FD.TYPE_DOUBLE).number == location.fields_by_name["x"].number
+    with pytest.raises(ImportError, match="Location.x"):
+        sapient._field(location, "x", FD.TYPE_FLOAT)
+    with pytest.raises(ImportError, match="presence"):
+        sapient._field(location, "x", FD.TYPE_DOUBLE, presence=False)
+    with pytest.raises(ImportError, match="no_such"):
+        sapient._field(location, "no_such", FD.TYPE_DOUBLE)
+    with pytest.raises(ImportError, match="no longer come before"):
+        sapient._check_order([location.fields_by_name["y"]], [location.fields_by_name["x"]])
