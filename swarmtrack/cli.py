@@ -310,10 +310,17 @@ def _render(scenario, args: argparse.Namespace, out: Path) -> dict:
     n = int(scenario.meta["n_frames"])
     progress = Progress(n, enabled=_progress_enabled("auto", n), label="render")
     occlusions = [Occlusion(**o) for o in scenario.meta["occlusions"]]
-    folders = render_scenario(scenario.rig, scenario.truth, out, seed=int(scenario.meta["seed"]), options=options,
-                              occlusions=occlusions, progress=progress.advance)
+    result = render_scenario(scenario.rig, scenario.truth, out, seed=int(scenario.meta["seed"]), options=options,
+                             occlusions=occlusions, progress=progress.advance)
     progress.finish()
-    return folders
+    # trees and nearer drones hide some drones the geometry alone would show: truth.csv's
+    # visible_views now counts the images that really show each drone
+    import dataclasses
+
+    from swarmtrack.formats import write_truth
+
+    write_truth(out / "truth.csv", dataclasses.replace(scenario.truth, visible_views=result.visible_views))
+    return result.paths
 
 
 def _simulate(name: str, seed: int, overrides: dict, out: Path):

@@ -122,8 +122,9 @@ def _make_dir(folder: Path) -> None:
 def render_scenario(
     rig: Rig, truth: TruthTable, out: Path, *, seed: int, options: RenderOptions = RenderOptions(),
     occlusions: Sequence[Occlusion] = (), progress: Callable[[], None] | None = None,
-) -> dict[str, Path]:
-    """Render every truth frame for every camera; returns camera name -> image folder (or video file).
+) -> RenderResult:
+    """Render every truth frame for every camera; returns the image folders (or video files)
+    and the truth's visible-view counts as drawn.
 
     Truth frames must be 0, 1, 2, ... (one image per frame, so an image folder read at the
     rig's fps gives back the truth times).
@@ -154,8 +155,25 @@ def render_scenario(
     finally:
         for sink in sinks.values():
             sink.close()
-    _write_csv_atomic(out / "render_truth.csv", RENDER_TRUTH_COLUMNS, rows_out)
-    return {name: sink.path for name, sink in sinks.items()}
+    _write_csv_atomic(out / "render_truth.csv", RENDER_TRUTH_COLUMNS, [r[:-1] for r in rows_out])
+    views = np.zeros(len(truth), np.int64)  # cameras whose image really shows the drone
+    for row in rows_out:
+        views[row[-1]] += float(row[8]) >= VISIBLE_SHARE
+    return RenderResult({name: sink.path for name, sink in sinks.items()}, views)
+
+
+#: a drone counts as seen in an image when at least this share of its sprite shows
+VISIBLE_SHARE = 0.25
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """Where the images went (camera -> folder or video file) and, per truth row, how many
+    cameras' images show the drone (>= ``VISIBLE_SHARE`` of it visible): the truth's
+    ``visible_views`` once trees and nearer drones hide some."""
+
+    paths: dict[str, Path]
+    visible_views: np.ndarray
 
 
 def _render_all(rig, truth, frames, seen, scenes, flyers, rngs, sinks, options, yaw0, yaw_rate, squash,  # type: ignore[no-untyped-def]
@@ -175,10 +193,10 @@ def _render_all(rig, truth, frames, seen, scenes, flyers, rngs, sinks, options, 
                                    [fl.at(f) for fl in flyers[cam.name]], yaw0[ids] + yaw_rate[ids] * f, squash[ids])
             sinks[cam.name].write(f, rendered.image)
             t = float(truth.time_s[a])
-            for i, d in enumerate(ids.tolist()):
+            for i, (d, r) in enumerate(zip(ids.tolist(), rows.tolist())):
                 x1, y1, x2, y2 = rendered.boxes_xyxy_px[i].tolist()
                 rows_out.append([f, f"{t:.6f}", cam.name, d, f"{x1:.2f}", f"{y1:.2f}", f"{x2:.2f}", f"{y2:.2f}",
-                                 f"{rendered.visible_fraction[i]:.3f}"])
+                                 f"{rendered.visible_fraction[i]:.3f}", r])
         if progress is not None:
             progress()
     return rows_out

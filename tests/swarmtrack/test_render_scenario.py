@@ -20,13 +20,13 @@ def occlusion(tmp_path_factory):
     scenario = build_scenario("occlusion", seed=3, duration_s=5.0, fps=2.0)  # 10 frames; drone 0 hidden mid-flight
     out = tmp_path_factory.mktemp("render")
     occ = [Occlusion(**o) for o in scenario.meta["occlusions"]]
-    folders = render_scenario(scenario.rig, scenario.truth, out, seed=5, occlusions=occ,
-                              options=RenderOptions(lookalikes=1))
-    return scenario, out, folders, occ
+    result = render_scenario(scenario.rig, scenario.truth, out, seed=5, occlusions=occ,
+                             options=RenderOptions(lookalikes=1))
+    return scenario, out, result.paths, occ, result
 
 
 def test_images_and_boxes_follow_the_projection(occlusion) -> None:
-    scenario, out, folders, _ = occlusion
+    scenario, out, folders, _, _ = occlusion
     truth = read_render_truth(out / "render_truth.csv")
     n_frames = int(scenario.meta["n_frames"])
     for cam in scenario.rig.cameras:
@@ -45,7 +45,7 @@ def test_images_and_boxes_follow_the_projection(occlusion) -> None:
 
 
 def test_occluded_drone_is_not_drawn(occlusion) -> None:
-    scenario, out, _, occ = occlusion
+    scenario, out, _, occ, _ = occlusion
     truth = read_render_truth(out / "render_truth.csv")
     o = occ[0]
     hidden_frames = np.unique(scenario.truth.frame[(scenario.truth.time_s >= o.t0_s) & (scenario.truth.time_s <= o.t1_s)])
@@ -56,13 +56,13 @@ def test_occluded_drone_is_not_drawn(occlusion) -> None:
 
 
 def test_rendering_is_deterministic(occlusion, tmp_path: Path) -> None:
-    scenario, out, folders, occ = occlusion
+    scenario, out, folders, occ, _ = occlusion
     again = render_scenario(scenario.rig, scenario.truth, tmp_path, seed=5, occlusions=occ,
-                            options=RenderOptions(lookalikes=1))
+                            options=RenderOptions(lookalikes=1)).paths
     name = scenario.rig.names[0]
     first = sorted(folders[name].glob("*.jpg"))[3]
     assert (again[name] / first.name).read_bytes() == first.read_bytes()
-    other = render_scenario(scenario.rig, scenario.truth.select(scenario.truth.frame < 1), tmp_path / "b", seed=6)
+    other = render_scenario(scenario.rig, scenario.truth.select(scenario.truth.frame < 1), tmp_path / "b", seed=6).paths
     assert (other[name] / "000000.jpg").read_bytes() != (folders[name] / "000000.jpg").read_bytes()
 
 
@@ -98,3 +98,28 @@ def test_simulate_render_mp4_reads_back_in_step(tmp_path: Path, capsys) -> None:
     assert len(frames) == 5
     np.testing.assert_allclose([f.time_s for f in frames], np.arange(5) / 10.0, atol=1e-6)
     assert frames[0].images["left"].shape == (1080, 1920, 3)
+
+
+def test_visible_views_count_the_images_that_show_each_drone(occlusion) -> None:
+    """Drawn-and-visible per camera: never more than the geometry allows, and equal to the
+    count of render_truth rows with at least a quarter of the sprite showing."""
+    scenario, out, _, _, result = occlusion
+    truth = read_render_truth(out / "render_truth.csv")
+    assert np.all(result.visible_views <= scenario.truth.visible_views)
+    shown = truth.visible >= 0.25
+    counts = {}
+    for f, d in zip(truth.frame[shown], truth.drone_id[shown]):
+        counts[(f, d)] = counts.get((f, d), 0) + 1
+    want = [counts.get((f, d), 0) for f, d in zip(scenario.truth.frame, scenario.truth.drone_id)]
+    np.testing.assert_array_equal(result.visible_views, want)
+
+
+def test_simulate_render_rewrites_truth_visibility(tmp_path: Path) -> None:
+    from swarmtrack.formats import read_truth
+
+    out = tmp_path / "t"
+    assert main(["simulate", "swarm-50", "--duration", "0.1", "--fps", "10", "--render", "--sky", "cloudy",
+                 "--out", str(out)]) == 0
+    rendered = read_truth(out / "truth.csv")["visible_views"]
+    geometric = build_scenario("swarm-50", seed=1, duration_s=0.1, fps=10.0).truth.visible_views
+    assert np.all(rendered <= geometric) and rendered.sum() <= geometric.sum()
