@@ -181,11 +181,11 @@ def rendered(model: Path, args: argparse.Namespace) -> dict:
     from swarmtrack.render_scenario import read_render_truth
 
     work = Path(args.work)
-    flight = work / f"swarm50-seed{args.seed}-{args.duration:g}s"
+    flight = work / f"swarm50-seed{args.seed}-{args.duration:g}s-trees-{args.trees}"
     if not (flight / "render_truth.csv").is_file():
         t = time.perf_counter()
         _cli("simulate", "swarm-50", "--seed", str(args.seed), "--duration", str(args.duration), "--render",
-             "--out", str(flight))
+             "--trees", args.trees, "--out", str(flight))
         print(f"rendered {flight} in {time.perf_counter() - t:.0f} s")
     det_csv = flight / f"detections_model_{args.rendered_imgsz}.csv"
     sources = [a for cam in ("left", "right") for a in ("--images", f"{cam}={flight / 'images' / cam}")]
@@ -218,7 +218,8 @@ def rendered(model: Path, args: argparse.Namespace) -> dict:
     _cli("eval", "--truth", str(flight / "truth.csv"), "--tracks", str(tracks), "--rig", str(flight / "rig.json"),
          "--json", str(report))
     summary = json.loads(report.read_text())
-    print(f"images -> tracks on rendered swarm-50 (seed {args.seed}, {args.duration:g} s): MOTA {summary['mota']:.3f}, "
+    print(f"images -> tracks on rendered swarm-50 (seed {args.seed}, {args.duration:g} s, trees {args.trees}): "
+          f"MOTA {summary['mota']:.3f}, "
           f"IDF1 {summary['idf1']:.3f}, ID switches {summary['num_switches']}, position RMSE "
           f"{summary['position_rmse_m']:.3f} m -> {'meets' if summary['mota'] >= 0.90 else 'MISSES'} the MOTA 0.90 target")
     return {"recall": counts.recall, "precision": counts.precision, "mota": summary["mota"]}
@@ -237,6 +238,9 @@ def main() -> int:
     p.add_argument("--rendered-imgsz", type=int, default=1920, help="input size for rendered 1920x1080 frames")
     p.add_argument("--seed", type=int, default=1, help="swarm-50 seed (default 1)")
     p.add_argument("--duration", type=float, default=10.0, help="swarm-50 seconds (default 10)")
+    p.add_argument("--trees", choices=("auto", "on", "off"), default="off",
+                   help="tree lines in the rendered swarm-50 (default off: the scenario as designed, every drone "
+                        "in both views; auto draws them in some views and hides low drones)")
     p.add_argument("--lookalike-frames", type=int, default=30, help="drone-free frames with 8 look-alikes each")
     p.add_argument("--work", default="/tmp/swarmtrack-bench-detect", help="folder for rendered flights (reused)")
     args = p.parse_args()

@@ -175,6 +175,8 @@ def _add_render_options(p: argparse.ArgumentParser, *, demo: bool = False) -> No
                        help="jpg: an image folder per camera (default); mp4: video/<camera>.mp4")
     g.add_argument("--sky", choices=SKY_CHOICES, help="sky for every camera (default: drawn from the seed)")
     g.add_argument("--lookalikes", type=int, default=2, help="birds, planes and helicopters per camera (default 2)")
+    g.add_argument("--trees", choices=("auto", "on", "off"), default="auto",
+                   help="tree lines that hide low drones: in some views drawn from the seed (auto), all, or none")
 
 
 SKY_CHOICES = ("clear", "hazy", "cloudy", "overcast", "dusk")
@@ -306,7 +308,8 @@ def _render(scenario, args: argparse.Namespace, out: Path) -> dict:
     from swarmtrack.render_scenario import RenderOptions, render_scenario
 
     options = RenderOptions(drone_size_m=float(scenario.meta["params"]["drone_size_m"]), sky=args.sky,
-                            lookalikes=args.lookalikes, fmt=getattr(args, "render_format", "jpg"))
+                            lookalikes=args.lookalikes, fmt=getattr(args, "render_format", "jpg"),
+                            trees={"auto": None, "on": True, "off": False}[args.trees])
     n = int(scenario.meta["n_frames"])
     progress = Progress(n, enabled=_progress_enabled("auto", n), label="render")
     occlusions = [Occlusion(**o) for o in scenario.meta["occlusions"]]

@@ -64,13 +64,18 @@ def _flyers(width: int, height: int, n: int, n_frames: int, rng: np.random.Gener
 class RenderOptions:
     """``sky``: one of ``detection.render.SKY_KINDS`` for every camera (None: drawn from the seed);
     ``lookalikes``: non-drone flyers per camera; ``quality``: JPEG quality 1-100; ``fmt``:
-    ``"jpg"`` (an image folder per camera) or ``"mp4"`` (a video file per camera)."""
+    ``"jpg"`` (an image folder per camera) or ``"mp4"`` (a video file per camera); ``trees``:
+    a tree line along the bottom of every view (True), of none (False), or of some, drawn
+    from the seed (None). Trees hide low drones from one camera or both, which makes the
+    flight harder than its scenario: two drones each seen by one camera only can pair up
+    into a ghost that no two-view geometry can refute."""
 
     drone_size_m: float = 0.35
     sky: str | None = None
     lookalikes: int = 2
     quality: int = 92
     fmt: str = "jpg"
+    trees: bool | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.drone_size_m) and self.drone_size_m > 0):
@@ -142,7 +147,7 @@ def render_scenario(
     fps = float(1.0 / np.median(np.diff(np.unique(truth.time_s)))) if frames.size > 1 else 30.0
     for k, cam in enumerate(rig.cameras):
         rng = np.random.default_rng([int(seed), 0x52454E44, k])
-        scenes[cam.name] = make_scene(cam.width, cam.height, rng, kind=sky_kind)
+        scenes[cam.name] = make_scene(cam.width, cam.height, rng, kind=sky_kind, tree_line=options.trees)
         flyers[cam.name] = _flyers(cam.width, cam.height, options.lookalikes, frames.size, rng)
         rngs[cam.name] = rng
         if options.fmt == "mp4":
