@@ -167,9 +167,10 @@ def nms(
 
     Boxes are visited by descending score (ties: input order); a box is kept unless its
     IoU with an already kept box of the same class is ``> iou_threshold``, or, with
-    ``suppress_centred_inside``, its centre lies inside such a box. Small objects get
-    offset duplicate boxes whose IoU stays under any sensible threshold (a 3 px shift of
-    an 8 px box); for drones, which two views must pair, one box per blob is what counts.
+    ``suppress_centred_inside``, either box's centre lies inside the other. Small objects
+    get offset duplicate boxes whose IoU stays under any sensible threshold (a 3 px shift
+    of an 8 px box), and a drone's rotor can score as a drone of its own; for drones, which
+    two views must pair, one box per blob is what counts.
 
     Returns
     -------
@@ -203,7 +204,9 @@ def nms(
         suppressed[i + 1:] |= iou > iou_threshold
         if suppress_centred_inside:
             cx, cy = (rest[:, 0] + rest[:, 2]) / 2, (rest[:, 1] + rest[:, 3]) / 2
+            kx, ky = (b[i, 0] + b[i, 2]) / 2, (b[i, 1] + b[i, 3]) / 2
             suppressed[i + 1:] |= (cx > b[i, 0]) & (cx < b[i, 2]) & (cy > b[i, 1]) & (cy < b[i, 3])
+            suppressed[i + 1:] |= (kx > rest[:, 0]) & (kx < rest[:, 2]) & (ky > rest[:, 1]) & (ky < rest[:, 3])
     return np.asarray(keep, dtype=np.int64)
 
 

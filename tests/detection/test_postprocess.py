@@ -174,9 +174,10 @@ def test_nms_can_drop_duplicates_centred_inside_a_better_box() -> None:
     boxes = np.array([[10, 10, 18, 18],    # best
                       [13, 12, 21, 20],    # shifted 3 px: IoU 0.39, centre (17, 16) inside the best
                       [19, 10, 27, 18],    # the neighbour: centre (23, 14) outside
-                      [40, 40, 48, 48]], float)
-    scores = np.array([0.9, 0.8, 0.7, 0.6])
-    assert nms(boxes, scores, None, 0.45).tolist() == [0, 1, 2, 3]
+                      [40, 40, 48, 48],    # elsewhere
+                      [0, 6, 15, 22]], float)  # a bigger box holding the best one's centre (14, 14)
+    scores = np.array([0.9, 0.8, 0.7, 0.6, 0.5])
+    assert nms(boxes, scores, None, 0.45).tolist() == [0, 1, 2, 3, 4]
     assert nms(boxes, scores, None, 0.45, suppress_centred_inside=True).tolist() == [0, 2, 3]
-    ids = np.array([0, 1, 0, 0])  # another class is never suppressed
-    assert nms(boxes, scores, ids, 0.45, suppress_centred_inside=True).tolist() == [0, 1, 2, 3]
+    ids = np.array([0, 1, 0, 0, 1])  # another class is never suppressed
+    assert nms(boxes, scores, ids, 0.45, suppress_centred_inside=True).tolist() == [0, 1, 2, 3, 4]
