@@ -635,11 +635,15 @@ class MultiDroneTracker:
         score = self._pre_swap
         delivered = [(v, dets, ideal) for v, dets, ideal in views if len(dets)]
         has_free = has_young = False
-        if N and len(views) == 2 and len(delivered) == 2:
+        # Crossed pairings are made when tracks are born, and caught within a few frames of
+        # confirmation: only young confirmed tracks are probed (tentative ones are mostly
+        # clutter, and die or confirm soon), so a settled swarm pays nothing here.
+        young_rows = (self._pre_n_frames <= _SWAP_YOUNG_FRAMES) & (self._pre_status == _CONFIRMED)
+        if N and len(views) == 2 and len(delivered) == 2 and young_rows.any():
             (a, dets_a, ideal_a), (b, dets_b, ideal_b) = delivered
             free_a, free_b = self._free(assigned[:, a], len(dets_a)), self._free(assigned[:, b], len(dets_b))
             has_free = free_a.size > 0 and free_b.size > 0
-            has_young = bool(np.any(self._pre_n_frames <= _SWAP_YOUNG_FRAMES))
+            has_young = True
         if N == 0 or not (has_free or has_young or np.any(score > 0)):
             return out
         new = np.maximum(score - SWAP_DRIFT, 0.0)
@@ -662,9 +666,12 @@ class MultiDroneTracker:
                     return self._matcher.admissible_pairs(a, b, ideal_a[free_a[k]], ideal_b[hb[n]], size_a[free_a[k]],
                                                           size_b[hb[n]])
 
-                llr, found = swap_log_likelihood(F, ideal_a[ha], ideal_b[hb], ideal_a[free_a], ideal_b[free_b],
-                                                 sigma_d_px=sig, gate2=g2,
-                                                 admissible_ab=admissible_ab, admissible_ba=admissible_ba)
+                probe = np.flatnonzero(young_rows[rows])
+                llr_p, found_p = swap_log_likelihood(F, ideal_a[ha[probe]], ideal_b[hb[probe]], ideal_a[free_a],
+                                                     ideal_b[free_b], sigma_d_px=sig, gate2=g2,
+                                                     admissible_ab=lambda n, k: admissible_ab(probe[n], k),
+                                                     admissible_ba=lambda n, k: admissible_ba(probe[n], k))
+                llr[probe], found[probe] = llr_p, found_p
             partner = np.full(rows.size, -1, dtype=np.int64)
             young = np.flatnonzero(self._pre_n_frames[rows] <= _SWAP_YOUNG_FRAMES)
             if young.size:

@@ -129,7 +129,8 @@ def crossed_tracks_log_likelihood(
     Returns
     -------
     (llr (N,), partner (N,)) : the best ``ℓ`` over admissible exchanges with both exchanged
-    pairs inside the gate, and the row it exchanges with (-1: none, ``ℓ`` = 0).
+    pairs inside the gate and ``ℓ`` above the CUSUM drift (the others cannot add evidence),
+    and the row it exchanges with (-1: none, ``ℓ`` = 0).
     """
     N = held_a.shape[0]
     llr, partner = np.zeros(N), np.full(N, -1, dtype=np.int64)
@@ -144,12 +145,23 @@ def crossed_tracks_log_likelihood(
     p, m, n = p[other], m[other], n[other]
     if n.size == 0:
         return llr, partner
-    ok = admissible(n, m) & admissible(m, n)
-    p, m, n = p[ok], m[ok], n[ok]
-    if n.size == 0:
-        return llr, partner
     d_own = _epipolar_rowwise(F, held_a, held_b) ** 2 / s2
     gain = 0.5 * (d_own[n] + d_own[m] - d_pm[p, m] - d_mp[p, m])
+    # An exchange that cannot raise the CUSUM (gain <= its drift) is no evidence of a
+    # crossing: skip its admissibility checks (a triangulation each; in a dense swarm most
+    # gated pairs are such), and check the second pairing only where the first passed.
+    up = gain > SWAP_DRIFT
+    p, m, n, gain = p[up], m[up], n[up], gain[up]
+    if n.size == 0:
+        return llr, partner
+    ok = admissible(n, m)
+    p, m, n, gain = p[ok], m[ok], n[ok], gain[ok]
+    if n.size == 0:
+        return llr, partner
+    ok = admissible(m, n)
+    p, m, n, gain = p[ok], m[ok], n[ok], gain[ok]
+    if n.size == 0:
+        return llr, partner
     # Each track keeps its best exchange, whichever side of the probe it was on.
     rows, cols, g = np.concatenate([n, m]), np.concatenate([m, n]), np.concatenate([gain, gain])
     order = np.lexsort((-g, rows))

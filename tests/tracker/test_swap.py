@@ -78,7 +78,7 @@ def test_two_crossed_tracks_exchange_partners_and_true_ones_do_not():
     true_b = _px(RIGHT, [A, B, [3.0, 15.0, 2.0]])
     llr, partner = crossed_tracks_log_likelihood(F, held_a, true_b, np.array([0, 1, 2]), sigma_d_px=SIGMA_D,
                                                  gate2=GATE2, admissible=_always)
-    assert partner.tolist() == [1, 0, -1] and llr[0] < 0
+    assert partner.tolist() == [-1, -1, -1] and np.all(llr == 0)  # no exchange lowers true pairs' residuals
 
 
 def test_cusum_accumulates_and_drifts_back_to_zero():
