@@ -278,13 +278,19 @@ def sphere_entry_times(positions_m: np.ndarray, velocities_mps: np.ndarray, zone
 
 
 def points_in_polygon(points_xy: np.ndarray, vertices_xy: np.ndarray) -> np.ndarray:
-    """Even-odd (crossing number) test: (..., 2) points against a (K, 2) polygon -> (...) bool."""
-    p = points_xy[..., None, :]
-    a, b = vertices_xy, np.roll(vertices_xy, -1, axis=0)
-    straddle = (a[:, 1] > p[..., 1]) != (b[:, 1] > p[..., 1])
-    dy = np.where(b[:, 1] != a[:, 1], b[:, 1] - a[:, 1], 1.0)
-    x_cross = a[:, 0] + (p[..., 1] - a[:, 1]) * (b[:, 0] - a[:, 0]) / dy
-    return (np.count_nonzero(straddle & (p[..., 0] < x_cross), axis=-1) % 2) == 1
+    """Even-odd (crossing number) test: (..., 2) points against a (K, 2) polygon -> (...) bool.
+
+    One pass per edge (K is small, the points many): each edge that straddles a point's
+    horizontal line to the right of the point flips its parity."""
+    x, y = points_xy[..., 0], points_xy[..., 1]
+    inside = np.zeros(x.shape, bool)
+    b_all = np.roll(vertices_xy, -1, axis=0)
+    for (ax, ay), (bx, by) in zip(np.asarray(vertices_xy, float).tolist(), np.asarray(b_all, float).tolist()):
+        if ay == by:  # a horizontal edge straddles no line
+            continue
+        straddle = (ay > y) != (by > y)
+        inside ^= straddle & (x < ax + (y - ay) * ((bx - ax) / (by - ay)))
+    return inside
 
 
 def polygon_entry_times(positions_m: np.ndarray, velocities_mps: np.ndarray, zone: PolygonZone, *, horizon_s: float) -> np.ndarray:
