@@ -212,8 +212,8 @@ def rendered(model: Path, args: argparse.Namespace) -> dict:
           f"precision {counts.precision:.3f} ({counts.tp} hits, {counts.fp} false alarms, {counts.fn} misses) -> "
           f"{'meets' if counts.recall >= 0.95 and counts.precision >= 0.95 else 'MISSES'} the 0.95 / 0.95 target")
     tracks = flight / f"tracks_model_{args.rendered_imgsz}.csv"
-    _cli("track", "--rig", str(flight / "rig.json"), "--detections", str(det_csv), "--out", str(tracks),
-         "--progress", "off")
+    _cli("track", "--rig", str(flight / "rig.json"), "--detections", str(det_csv), "--pixel-sigma", "1.5",
+         "--out", str(tracks), "--progress", "off")  # the detector's pixel noise (swarmtrack.cli.DETECTOR_PIXEL_SIGMA)
     report = flight / f"eval_model_{args.rendered_imgsz}.json"
     _cli("eval", "--truth", str(flight / "truth.csv"), "--tracks", str(tracks), "--rig", str(flight / "rig.json"),
          "--json", str(report))

@@ -22,6 +22,10 @@ from swarmtrack import __version__
 EXIT_USER_ERROR = 2
 DEMO_IMAGE_SECONDS = 6.0  # the rendered demo's default flight length, s
 DEMO_IMGSZ = 1920  # swarm-50's far drones are ~8 px at 1920x1080: the demo runs the model at full resolution
+#: the tracker's pixel noise for boxes from the detectors, px: the shipped model's box centres
+#: scatter ~1-1.2 px rms about the true drone centre on rendered swarm-50, with heavier tails
+#: (benchmarks/bench_detect.py); 1.5 px keeps the covariance honest (NEES ~3.7, ideal 3)
+DETECTOR_PIXEL_SIGMA = 1.5
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -184,7 +188,9 @@ SKY_CHOICES = ("clear", "hazy", "cloudy", "overcast", "dusk")
 
 def _add_tracker_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("tracker")
-    g.add_argument("--pixel-sigma", type=float, help="assumed detection noise, px (default: the scenario's, else 1)")
+    g.add_argument("--pixel-sigma", type=float,
+                   help=f"assumed detection noise, px (default: the scenario's; {DETECTOR_PIXEL_SIGMA:g} for boxes the "
+                        "detector finds in --video/--images; else 1)")
     g.add_argument("--motion", choices=("cv", "imm"), help="motion model: cv = constant velocity (default), "
                    "imm = interacting constant velocity + constant acceleration (manoeuvring drones)")
     g.add_argument("--accel-std", type=float, help="constant-velocity process noise: white acceleration std, m/s² "
@@ -378,6 +384,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
             args.adaptive_max = 1.0
         if args.accel_std is None:
             args.accel_std = 3.0
+    if args.pixel_sigma is None and (args.video or args.images):
+        args.pixel_sigma = DETECTOR_PIXEL_SIGMA
     config = _tracker_config(args)
     rig = load_rig(args.rig)
     check_writable(args.out)
@@ -615,7 +623,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"demo: simulating {args.scenario} (seed {args.seed}) into {out}/")
     scenario = _simulate(args.scenario, args.seed, overrides, out)
     rig = load_rig(out / "rig.json")
-    config = _tracker_config(args, default_sigma=overrides.get("pixel_sigma_px"))
+    config = _tracker_config(args, default_sigma=DETECTOR_PIXEL_SIGMA if from_images else overrides.get("pixel_sigma_px"))
     n_frames = int(scenario.meta["n_frames"])
     detector = None
     if from_images:
