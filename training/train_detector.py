@@ -391,7 +391,10 @@ def evaluate(onnx_path: Path, args: argparse.Namespace) -> dict:
     """mAP@0.5 on the drone-net test split, and recall/precision on fresh rendered scenes (drones >= 10 px)."""
     det = OnnxYoloDetector(onnx_path, conf=0.001, imgsz=args.eval_imgsz or args.imgsz, threads=args.threads)
     test = list_drone_net(Path(args.drone_net), args.seed)["test"][: args.max_test or None]
-    result = {"drone_net_test_images": len(test), "drone_net_test_map50": drone_net_map(det, test)}
+    plain = OnnxYoloDetector(onnx_path, conf=0.001, imgsz=args.eval_imgsz or args.imgsz, threads=args.threads,
+                             suppress_centred_inside=False)
+    result = {"drone_net_test_images": len(test), "drone_net_test_map50": drone_net_map(det, test),
+              "drone_net_test_map50_plain_nms": drone_net_map(plain, test)}
     rng = np.random.default_rng(args.seed + 1000)  # scenes the model never saw
     synth, counts = Synth(args.imgsz, rng, pool=4), MatchCounts()
     confident = OnnxYoloDetector(onnx_path, conf=0.25, imgsz=args.imgsz, threads=args.threads)
@@ -405,10 +408,11 @@ def evaluate(onnx_path: Path, args: argparse.Namespace) -> dict:
 
 CARD = """# swarmtrack drone detector — model card
 
-- File: `{model}` ({size_mb:.2f} MB), ONNX opset 17, input `images` [B, 3, {imgsz}, {imgsz}] RGB in [0, 1]
-  (letterboxed, `detection.postprocess.letterbox`), output `output0` [B, 5, N] (YOLOv8 layout: cx, cy, w, h
-  in input pixels, drone score). One class: `drone`.
-- Architecture: anchor-free, heads at strides 8/16/32, {params} parameters (`training/train_detector.py`, `{width}` widths).
+- File: `{model}` ({size_mb:.2f} MB), ONNX opset 17, input `images` [B, 3, H, W] RGB in [0, 1], H and W
+  dynamic multiples of 32 (trained at {imgsz} x {imgsz}; letterboxed with `detection.postprocess.letterbox`),
+  output `output0` [B, 5, N] (YOLOv8 layout: cx, cy, w, h in input pixels, drone score). One class: `drone`.
+- Architecture: anchor-free, heads at strides 8/16/32, {params} parameters (`training/train_detector.py`,
+  `{width}` widths); the exported weights are the exponential moving average of training.
 - Trained: {date}, {epochs} epochs x {steps} steps x batch {batch}, seed {seed}, on CPU.
 
 ## Data
@@ -417,19 +421,27 @@ CARD = """# swarmtrack drone detector — model card
   ({n_train} train images used).
 - Rendered sky scenes (`detection.render`): {synthetic_frac:.0%} of samples; 0-8 drones of 4-70 px, birds,
   planes and helicopters as unlabelled negatives, clouds, sun glare, tree lines, noise.
-- Augmentation: random scale 0.15-1 pasted on rendered sky, flips, HSV gain, blur, noise.
+- Augmentation: random scale 0.15-1 pasted on rendered sky, collages of 2-4 shrunk photos on sky, flips,
+  HSV gain, blur, noise.
 
 ## Exact command
 ```
 {command}
 ```
 
-## Results
+## Results of the training run
 | what | value | target |
 |---|---|---|
-| drone-net test split mAP@0.5 ({drone_net_test_images} images) | {drone_net_test_map50:.3f} | >= 0.80 |
-| rendered scenes, drones >= 10 px: recall ({rendered_frames} frames) | {rendered_recall:.3f} | >= 0.95 |
-| rendered scenes: precision | {rendered_precision:.3f} | >= 0.95 |
+| drone-net test split mAP@0.5 ({drone_net_test_images} images, the shipped detector's NMS) | {drone_net_test_map50:.3f} | >= 0.80 |
+| the same with plain NMS (no suppression of boxes centred inside others) | {drone_net_test_map50_plain_nms:.3f} | |
+| rendered {imgsz}-px training-style scenes, drones >= 10 px: recall ({rendered_frames} frames) | {rendered_recall:.3f} | |
+| the same: precision | {rendered_precision:.3f} | |
+
+The last two rows are an internal check on scenes drawn like the training data, at {imgsz} px: their
+clouds are drawn at the scale of the image, so small faint cloud puffs look like hazy far drones and
+make most of the false alarms. The issue's figures on full-resolution rendered flights (swarm-50,
+recall/precision for drones >= 10 px, images -> tracks MOTA, look-alikes, speed) come from
+`python benchmarks/bench_detect.py --drone-net DIR --rendered` and are listed below when measured.
 
 ## Limits
 Trained on photos of DJI-like quadcopters and rendered sprites; fixed-wing drones, night, and
