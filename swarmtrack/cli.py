@@ -294,6 +294,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         return 0 if args.list else EXIT_USER_ERROR
     if args.out is None:
         raise InputError("simulate: --out FOLDER is required")
+    if args.render:  # bad render options fail before anything is written
+        from swarmtrack.render_scenario import RenderOptions
+
+        RenderOptions(sky=args.sky, lookalikes=args.lookalikes, fmt=args.render_format)
     scenario = _simulate(args.scenario, args.seed, _scenario_overrides(args), args.out)
     print(f"wrote {args.out}/rig.json, truth.csv ({len(scenario.truth.frame)} rows), "
           f"detections.csv ({len(scenario.detections.frame)} rows)")
