@@ -47,7 +47,7 @@ _TENTATIVE, _CONFIRMED, _COASTING = int(TrackStatus.TENTATIVE), int(TrackStatus.
 _GHOST_STREAK_FRAMES = 3  # frames short of a view before a two-view track's detections are pooled
 _MANOEUVRE_MPS2 = 19.6  # 2 g: the acceleration a drone may show beyond its motion model
 _SPLIT_STREAK_FRAMES = 2  # frames with one view before a track may be merged with another
-_SWAP_YOUNG_FRAMES = 30  # tracks this young are probed for a crossed partner (tracker.swap)
+_SWAP_YOUNG_FRAMES = 15  # tracks this young are probed for a crossed partner (tracker.swap)
 
 
 class MultiDroneTracker:
