@@ -181,7 +181,11 @@ def gate_pairs_mahalanobis(
     if row_group is None:
         row_group, col_group = np.zeros(T, np.int64), np.zeros(D, np.int64)
     if T * D <= _DENSE_LIMIT:
-        ti, di = np.nonzero(np.isfinite(gate_radius_px)[:, None] & (row_group[:, None] == col_group[None, :]))
+        # the gate box |du|, |dv| <= radius over the whole small matrix (a NaN radius fails it)
+        r = np.where(gate_radius_px < np.inf, gate_radius_px, np.nan)[:, None]
+        near = (np.abs(detections_px[None, :, 0] - predicted_px[:, None, 0]) <= r) \
+            & (np.abs(detections_px[None, :, 1] - predicted_px[:, None, 1]) <= r) & (row_group[:, None] == col_group[None, :])
+        ti, di = near.nonzero()
     else:
         ti, di = _box_candidates(predicted_px, gate_radius_px, detections_px, row_group, col_group)
     nu = detections_px[di] - predicted_px[ti]

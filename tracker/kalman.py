@@ -18,9 +18,8 @@ def symmetrize(P: np.ndarray) -> np.ndarray:
 
 def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Predict a batch: ``x = F x``, ``P = F P F' + Q``."""
-    x_new = x @ F.T
-    P_new = F @ P @ F.T + Q
-    return x_new, symmetrize(P_new)
+    FT = np.ascontiguousarray(F.T)  # batched matmul is much slower on a transposed view
+    return x @ FT, symmetrize(F @ P @ FT + Q)
 
 
 def innovation_covariance(P: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -52,6 +51,55 @@ def update(
     P_new = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
     nis = np.sum(innovation * (S_inv @ innovation[..., None])[..., 0], axis=-1)
     return x_new, symmetrize(P_new), nis
+
+
+def position_update(
+    x: np.ndarray,
+    P: np.ndarray,
+    innovation: np.ndarray,
+    J: np.ndarray,
+    R: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`update` for a measurement of position alone, ``H = [J 0]`` with ``J (N, m, 3)``.
+
+    Same posterior as ``update(x, P, innovation, [J 0], R)`` (Joseph form included), with
+    the products taken over the position block only and the tiny SPD innovation
+    covariances inverted in closed form: the per-frame cost of a tracker's update.
+    """
+    # Transposes are made contiguous once: numpy's batched matmul is several times slower
+    # on a transposed view than on a contiguous operand.
+    Jt = np.ascontiguousarray(np.swapaxes(J, -1, -2))
+    HP = J @ P[..., :3, :]  # H P (N, m, n)
+    S_inv = spd_inverse(HP[..., :3] @ Jt + R)  # S = H P H' + R
+    KT = S_inv @ HP  # K' (N, m, n), with K = P H' S⁻¹
+    K = np.ascontiguousarray(np.swapaxes(KT, -1, -2))
+    x_new = x + (innovation[..., None, :] @ KT)[..., 0, :]
+    AP = P - K @ HP  # (I - KH) P
+    P_new = AP - (AP[..., :, :3] @ Jt) @ KT + K @ (R @ KT)  # (I - KH) P (I - KH)' + K R K'
+    nis = (innovation * (S_inv @ innovation[..., None])[..., 0]).sum(axis=-1)
+    return x_new, symmetrize(P_new), nis
+
+
+def spd_inverse(S: np.ndarray) -> np.ndarray:
+    """Inverses of symmetric positive definite matrices ``S (N, m, m)``.
+
+    2×2 (one camera's pixel) in closed form, which is as accurate as LU there and several
+    times faster over a batch of tiny matrices; larger sizes go to ``np.linalg.inv`` (a
+    block formula for 4×4 loses digits when two views' errors are nearly collinear, as for a
+    far track's range uncertainty).
+    """
+    if S.shape[-1] == 2:
+        return _inverse_2x2(S)
+    return symmetrize(np.linalg.inv(S))
+
+
+def _inverse_2x2(S: np.ndarray) -> np.ndarray:
+    a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+    det = a * d - b * c
+    out = np.empty_like(S)
+    out[..., 0, 0], out[..., 1, 1] = d / det, a / det
+    out[..., 0, 1], out[..., 1, 0] = -b / det, -c / det
+    return out
 
 
 def iterated_update(
@@ -92,8 +140,8 @@ def iterated_update(
     h0, J0 = first if first is not None else measure(x[:, :3], rows)
     if valid is not None:
         J0 = np.where(valid[..., None], J0, 0.0)
-    x_post, P_post, nis = update(x, P, _masked(z - h0, valid), _position_jacobian(J0, n), R)
-    redo = np.flatnonzero(_relinearise_needed(x[:, :3], x_post[:, :3], J0, relin_tol))
+    x_post, P_post, nis = position_update(x, P, _masked(z - h0, valid), J0, R)
+    redo = _relinearise_needed(x[:, :3], x_post[:, :3], J0, relin_tol).nonzero()[0]
     for _ in range(max(1, iterations) - 1):
         if redo.size == 0:
             break
@@ -110,10 +158,9 @@ def iterated_update(
             redo, x_i, r_i, J = redo[finite], x_i[finite], r_i[finite], J[finite]
             if redo.size == 0:
                 break
-        Hi = _position_jacobian(J, n)
         # y = z - h(x_i) - H (x_pred - x_i): the Gauss-Newton step written as a KF update.
-        y = r_i - np.einsum("nij,nj->ni", Hi, x[redo] - x_i)
-        x_new, P_new, _ = update(x[redo], P[redo], y, Hi, R[redo] if R.ndim == 3 else R)
+        y = r_i - (J @ (x[redo, :3] - x_i[:, :3])[..., None])[..., 0]
+        x_new, P_new, _ = position_update(x[redo], P[redo], y, J, R[redo] if R.ndim == 3 else R)
         moved = _relinearise_needed(x_i[:, :3], x_new[:, :3], J, relin_tol)
         x_post[redo], P_post[redo] = x_new, P_new
         redo = redo[moved]
@@ -130,11 +177,5 @@ def _relinearise_needed(before: np.ndarray, after: np.ndarray, J: np.ndarray, to
     The second-order term of a projection over a step δ is about |J δ|²/(2 · scale); we
     use the first-order pixel change ``|J δ|`` against ``tol_px`` as a cheap proxy.
     """
-    delta_px = np.einsum("nij,nj->ni", J, after - before)
-    return np.max(np.abs(delta_px), axis=1) > tol_px
-
-
-def _position_jacobian(J_pos: np.ndarray, n: int) -> np.ndarray:
-    H = np.zeros(J_pos.shape[:-1] + (n,))
-    H[..., :3] = J_pos
-    return H
+    delta_px = (J @ (after - before)[..., None])[..., 0]
+    return np.abs(delta_px).max(axis=1) > tol_px

@@ -67,6 +67,7 @@ class MultiDroneTracker:
         self._gate3 = cfg.gate_chi2(3)
         self._gate6 = cfg.gate_chi2(6)
         self._R_px = np.eye(2) * cfg.pixel_sigma_px**2
+        self._view_bits = 1 << np.arange(len(self._cameras), dtype=np.int64)
         self._projector = _RigProjector(self._cameras)
         self._matcher = LeftoverMatcher(
             self._cameras, pixel_sigma_px=cfg.pixel_sigma_px, gate_sigmas=cfg.epipolar_gate_sigmas,
@@ -213,9 +214,8 @@ class MultiDroneTracker:
         J_all = J_v.reshape(-1, 2, 3)
         S_all = (J_v @ P_pos[None] @ np.swapaxes(J_v, -1, -2)).reshape(-1, 2, 2)
         S_inv, logdet, lam_max = _inverse_2x2(S_all + self._R_px)
-        size = self._projector.size[seen_views]  # (V', 2) width, height
-        inside_v = (depth_v > _MIN_DEPTH_M) & (uv_v[..., 0] >= -_VISIBLE_MARGIN_PX) & (uv_v[..., 1] >= -_VISIBLE_MARGIN_PX) \
-            & (uv_v[..., 0] <= size[:, None, 0] + _VISIBLE_MARGIN_PX) & (uv_v[..., 1] <= size[:, None, 1] + _VISIBLE_MARGIN_PX)
+        centre, reach = self._projector.centre_px[seen_views, None], self._projector.reach_px[seen_views, None]
+        inside_v = (depth_v > _MIN_DEPTH_M) & (np.abs(uv_v - centre) <= reach).all(axis=-1)
         inside = inside_v.reshape(-1)
         uv_rows, J_rows, inside_rows = list(uv_v), list(J_v), list(inside_v)
         for k, (v, _) in enumerate(seen):
@@ -232,7 +232,10 @@ class MultiDroneTracker:
         # Confirmed tracks outbid tentative ones: a penalty of one gate width.
         cost = d2 + logdet[ri] + self._gate2 * (tr.status[ri % N] == _TENTATIVE)
         # any constant above every admissible cost; rows outside the image have no pairs anyway
-        miss = 2.0 * self._gate2 + float(np.max(logdet, initial=0.0, where=np.isfinite(logdet))) + 1.0
+        top = logdet.max()  # finite unless a prediction is undefined (then take the finite ones)
+        if not np.isfinite(top):
+            top = np.max(logdet, initial=0.0, where=np.isfinite(logdet))
+        miss = 2.0 * self._gate2 + max(float(top), 0.0) + 1.0
         mr, md = assign(ri, di, cost, miss_cost=miss, shape=(uv.shape[0], dets_px.shape[0]))
         view_local = mr // N
         for k, (v, _) in enumerate(seen):
@@ -276,11 +279,11 @@ class MultiDroneTracker:
         nis = np.full(N, np.nan)
         dof = np.zeros(N, np.int64)
         got = track_dets >= 0
-        masks = (got * (1 << np.arange(V, dtype=np.int64))).sum(axis=1) if N else np.zeros(0, np.int64)
-        rows = np.flatnonzero(masks)
+        masks = got @ self._view_bits  # bit v set: camera v gave a detection
+        rows = masks.nonzero()[0]
         if rows.size == 0:
             return nis, dof, masks
-        cams = [v for v in range(V) if got[:, v].any()]
+        cams = got.any(axis=0).nonzero()[0].tolist()
         ideal_by_view = {v: ideal for v, _, ideal in views}
         z = np.zeros((rows.size, 2 * len(cams)))
         got_rc = got[rows][:, cams]
@@ -293,7 +296,7 @@ class MultiDroneTracker:
         measure = _stacked_projection([self._cameras[v] for v in cams])
         R = _pixel_noise(2 * len(cams), self.config.pixel_sigma_px)
         extra = self._merged_var[np.ix_(rows, cams)] if self._merged_var is not None else None
-        if extra is not None and np.any(extra > 0):
+        if extra is not None and (extra > 0).any():
             R = R + np.repeat(extra, 2, axis=1)[:, :, None] * np.eye(2 * len(cams))
         x, P = self._tracks.x.copy(), self._tracks.P.copy()
         if self._imm is not None:
@@ -463,11 +466,11 @@ class MultiDroneTracker:
         if retire.any():
             self._retire(tr.select(retire), t, frame, events)
         alive = ~(drop_tentative | retire | force_delete)
-        self._alive_rows = np.flatnonzero(alive)
+        self._alive_rows = alive.nonzero()[0]
         self._tracks = tr if alive.all() else tr.select(alive)
         new_confirmed = confirm[alive]
-        if np.any(new_confirmed):
-            events += self._confirm(np.flatnonzero(new_confirmed), t, frame)
+        if new_confirmed.any():
+            events += self._confirm(new_confirmed.nonzero()[0], t, frame)
         self._expire_dormant(t, frame, events)
         return events
 
@@ -595,7 +598,7 @@ class MultiDroneTracker:
             taken = np.zeros(len(dets), bool)
             col = track_dets[:, v]
             taken[col[col >= 0]] = True
-            out[v] = np.flatnonzero(~taken)
+            out[v] = (~taken).nonzero()[0]
         return out
 
     def _two_view_holders(self, assigned: np.ndarray, projections, views, alive: np.ndarray) -> np.ndarray:
@@ -644,14 +647,14 @@ class MultiDroneTracker:
             free_a, free_b = self._free(assigned[:, a], len(dets_a)), self._free(assigned[:, b], len(dets_b))
             has_free = free_a.size > 0 and free_b.size > 0
             has_young = True
-        if N == 0 or not (has_free or has_young or np.any(score > 0)):
+        if N == 0 or not (has_free or has_young or (score > 0).any()):
             return out
         new = np.maximum(score - SWAP_DRIFT, 0.0)
         if has_free or has_young:
             is_alive = np.zeros(N, bool)
             is_alive[alive] = True
             got = assigned >= 0
-            rows = np.flatnonzero(is_alive & got[:, a] & got[:, b])
+            rows = (is_alive & got[:, a] & got[:, b]).nonzero()[0]
         if (has_free or has_young) and rows.size:
             ha, hb = assigned[rows, a], assigned[rows, b]
             size_a, size_b = _box_size(dets_a.sizes_px), _box_size(dets_b.sizes_px)
@@ -696,7 +699,7 @@ class MultiDroneTracker:
         """Indices of one view's detections that no track holds (``col``: a column of ``assigned``)."""
         taken = np.zeros(n_dets, bool)
         taken[col[col >= 0]] = True
-        return np.flatnonzero(~taken)
+        return (~taken).nonzero()[0]
 
     @staticmethod
     def _owner_of(idx: np.ndarray, owner_col: np.ndarray, assigned_col: np.ndarray) -> np.ndarray:
@@ -747,7 +750,7 @@ class MultiDroneTracker:
                 users = keep & (owners == r).any(axis=1)
                 if users.sum() < 2:  # one of its detections found no new partner: the pair stands
                     keep &= ~users
-        if not np.any(keep):
+        if not keep.any():
             return cand, 0, removed
         removed[np.unique(owners[keep][owners[keep] >= 0])] = True
         for r in np.flatnonzero(removed):
@@ -891,18 +894,22 @@ class _RigProjector:
 
     def __init__(self, cameras) -> None:
         self.M = np.stack([c.projection[:, :3] for c in cameras])  # (V, 3, 3) = K R
+        self.MT = np.ascontiguousarray(np.swapaxes(self.M, 1, 2))  # (V, 3, 3) = (K R)'
         self.p4 = np.stack([c.projection[:, 3] for c in cameras])  # (V, 3) = K t
         self.R3 = np.stack([c.R[2] for c in cameras])  # (V, 3)
         self.size = np.array([[c.width, c.height] for c in cameras], dtype=float)
+        self.centre_px = 0.5 * self.size  # (V, 2) image centre
+        self.reach_px = self.centre_px + _VISIBLE_MARGIN_PX  # (V, 2) half extent of the visible area
 
     def project(self, views: list[int], points_world: np.ndarray):
         """(V', N, 2) ideal px, (V', N, 2, 3) Jacobians, (V', N) depths for ``views``."""
-        M, p4, R3 = self.M[views], self.p4[views], self.R3[views]
-        p = np.einsum("vij,nj->vni", M, points_world) + p4[:, None, :]
-        z = p[..., 2]
-        uv = p[..., :2] / z[..., None]
-        J = (M[:, None, :2, :] - uv[..., :, None] * R3[:, None, None, :]) / z[..., None, None]
-        return uv, J, z
+        M, MT, p4, R3 = self.M[views], self.MT[views], self.p4[views], self.R3[views]
+        p = points_world @ MT + p4[:, None, :]  # (V', N, 3) = K (R X + t)
+        z = p[..., 2:]
+        inv_z = 1.0 / z
+        uv = p[..., :2] * inv_z
+        J = (M[:, None, :2, :] - uv[..., :, None] * R3[:, None, None, :]) * inv_z[..., None]
+        return uv, J, z[..., 0]
 
 
 @lru_cache(maxsize=16)

@@ -330,3 +330,32 @@ def _check_spd(P: np.ndarray) -> None:
     scale = np.abs(P).max(axis=(1, 2))[:, None, None]
     assert np.all(np.abs(P - np.swapaxes(P, 1, 2)) <= 1e-12 * scale)
     assert np.all(np.linalg.eigvalsh(P) > 0)
+
+
+@pytest.mark.parametrize("m", [2, 4, 6])
+def test_position_update_equals_the_general_update(m: int) -> None:
+    """The position-block update is the general Joseph update with ``H = [J 0]``."""
+    rng = np.random.default_rng(m)
+    N = 40
+    A = rng.normal(size=(N, 6, 6))
+    P = A @ A.transpose(0, 2, 1) + np.eye(6)
+    x, y = rng.normal(size=(N, 6)), rng.normal(size=(N, m))
+    J = rng.normal(size=(N, m, 3)) * 50.0
+    R = np.eye(m) * 0.3 + np.diag(rng.uniform(0, 1, m))
+    H = np.zeros((N, m, 6))
+    H[..., :3] = J
+    for want, got in zip(kalman.update(x, P, y, H, R), kalman.position_update(x, P, y, J, R)):
+        np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-9 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("m", [2, 4, 6])
+def test_spd_inverse_inverts_ill_conditioned_blocks(m: int) -> None:
+    """The closed-form inverse holds on correlated blocks (a far track seen by two cameras:
+    its range uncertainty makes the views' pixel errors nearly collinear)."""
+    rng = np.random.default_rng(10 + m)
+    N = 200
+    u = rng.normal(size=(N, m, 1)) * 1e3  # one dominant direction, ~1e6 px²
+    S = u @ u.transpose(0, 2, 1) + np.eye(m) * 0.25 + 1e-3 * np.eye(m) * rng.uniform(size=(N, 1, 1))
+    S_inv = kalman.spd_inverse(S)
+    np.testing.assert_allclose(S_inv, S_inv.transpose(0, 2, 1), atol=0)
+    np.testing.assert_allclose(S_inv, np.linalg.inv(S), rtol=0, atol=1e-6 * np.abs(S_inv).max())
