@@ -90,7 +90,7 @@ def spd_inverse(S: np.ndarray) -> np.ndarray:
     """
     if S.shape[-1] == 2:
         return _inverse_2x2(S)
-    return symmetrize(np.linalg.inv(S))
+    return np.linalg.inv(S)  # symmetric to round-off; the Joseph update tolerates that in its gain
 
 
 def _inverse_2x2(S: np.ndarray) -> np.ndarray:

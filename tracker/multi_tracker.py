@@ -212,7 +212,7 @@ class MultiDroneTracker:
         uv_v, J_v, depth_v = self._projector.project(seen_views, tr.x[:, :3])  # (V', N, ...)
         uv = uv_v.reshape(-1, 2)
         J_all = J_v.reshape(-1, 2, 3)
-        S_all = (J_v @ P_pos[None] @ np.swapaxes(J_v, -1, -2)).reshape(-1, 2, 2)
+        S_all = ((J_v @ P_pos[None]) @ np.ascontiguousarray(np.swapaxes(J_v, -1, -2))).reshape(-1, 2, 2)
         S_inv, logdet, lam_max = _inverse_2x2(S_all + self._R_px)
         centre, reach = self._projector.centre_px[seen_views, None], self._projector.reach_px[seen_views, None]
         inside_v = (depth_v > _MIN_DEPTH_M) & (np.abs(uv_v - centre) <= reach).all(axis=-1)
@@ -291,15 +291,16 @@ class MultiDroneTracker:
         for k, v in enumerate(cams):
             hit = got[rows, v]
             z[hit, 2 * k:2 * k + 2] = ideal_by_view[v][track_dets[rows[hit], v]]
-        first = (np.concatenate([projections[v][0][rows] for v in cams], axis=1),
-                 np.concatenate([projections[v][1][rows] for v in cams], axis=1))
+        every = rows.size == N  # all tracks updated (the usual frame): no gathers or scatters
+        first = (np.concatenate([projections[v][0] if every else projections[v][0][rows] for v in cams], axis=1),
+                 np.concatenate([projections[v][1] if every else projections[v][1][rows] for v in cams], axis=1))
         measure = _stacked_projection([self._cameras[v] for v in cams])
         R = _pixel_noise(2 * len(cams), self.config.pixel_sigma_px)
         extra = self._merged_var[np.ix_(rows, cams)] if self._merged_var is not None else None
         if extra is not None and (extra > 0).any():
             R = R + np.repeat(extra, 2, axis=1)[:, :, None] * np.eye(2 * len(cams))
-        x, P = self._tracks.x.copy(), self._tracks.P.copy()
         if self._imm is not None:
+            x, P = self._tracks.x.copy(), self._tracks.P.copy()
             tr = self._tracks
             mx, mP, mu = tr.model_x.copy(), tr.model_P.copy(), tr.mode_probs.copy()
             mx[rows], mP[rows], loglik, nis_m = imm.update(mx[rows], mP[rows], z, measure, R, valid=valid,
@@ -313,7 +314,12 @@ class MultiDroneTracker:
             x[rows], P[rows] = xc[:, :6], Pc[:, :6, :6]
             nis[rows] = np.sum(tr.mode_probs[rows] * nis_m, axis=1)  # prediction-weighted NIS
             self._tracks = tr.with_(x=x, P=P, model_x=mx, model_P=mP, mode_probs=mu)
+        elif every:
+            x, P, nis = kalman.iterated_update(self._tracks.x, self._tracks.P, z, measure, R, valid=valid, first=first,
+                                               iterations=self.config.iekf_iterations)
+            self._tracks = self._tracks.with_(x=x, P=P)
         else:
+            x, P = self._tracks.x.copy(), self._tracks.P.copy()
             x[rows], P[rows], nis[rows] = kalman.iterated_update(
                 x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations)
             self._tracks = self._tracks.with_(x=x, P=P)

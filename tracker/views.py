@@ -77,7 +77,7 @@ class LeftoverMatcher:
         used = [np.zeros(0 if p is None else len(p), dtype=bool) for p in ideal_px]
         rows: list[np.ndarray] = []
         for a, b, F in self._pairs_by_ambiguity(ideal_px):
-            ia, ib = np.flatnonzero(~used[a]), np.flatnonzero(~used[b])
+            ia, ib = (~used[a]).nonzero()[0], (~used[b]).nonzero()[0]
             if ia.size == 0 or ib.size == 0:
                 continue
             others = [(v, ideal_px[v][~used[v]]) for v in range(V) if v not in (a, b) and ideal_px[v] is not None]

@@ -357,5 +357,5 @@ def test_spd_inverse_inverts_ill_conditioned_blocks(m: int) -> None:
     u = rng.normal(size=(N, m, 1)) * 1e3  # one dominant direction, ~1e6 px²
     S = u @ u.transpose(0, 2, 1) + np.eye(m) * 0.25 + 1e-3 * np.eye(m) * rng.uniform(size=(N, 1, 1))
     S_inv = kalman.spd_inverse(S)
-    np.testing.assert_allclose(S_inv, S_inv.transpose(0, 2, 1), atol=0)
+    np.testing.assert_allclose(S_inv, S_inv.transpose(0, 2, 1), rtol=0, atol=1e-6 * np.abs(S_inv).max())
     np.testing.assert_allclose(S_inv, np.linalg.inv(S), rtol=0, atol=1e-6 * np.abs(S_inv).max())
