@@ -12,7 +12,8 @@ from tracker.imm import ImmConfig
 
 _INT_FIELDS = ("confirm_hits", "confirm_window", "iekf_iterations")
 # Infinity is a meaningful setting for limits (never retire, no range limit), not for noises.
-_FINITE_FIELDS = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "epipolar_gate_sigmas", "size_ratio_sigma")
+_FINITE_FIELDS = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "epipolar_gate_sigmas", "size_ratio_sigma",
+                  "accel_tau_s", "accel_level_gain")
 
 
 @dataclass(frozen=True)
@@ -23,8 +24,8 @@ class TrackerConfig:
     ----------
     pixel_sigma_px : std of a detection centre per image axis (px).
     accel_std_mps2 : white-noise acceleration std per axis of the constant-velocity model
-        when calm (m/s², default 1.5 with CV, 1.0 with the IMM); manoeuvres are taken by the adaptive level below (CV)
-        or by the IMM's constant-acceleration model.
+        when calm (m/s², default 0.7 with CV, 1.0 with the IMM); manoeuvres are taken by the adaptive level and the
+        acceleration estimate below (CV) or by the IMM's constant-acceleration model.
     gate_prob : probability mass inside the association gates (chi-square quantile).
     init_speed_std_mps : prior std of each velocity component of a new track (m/s).
     confirm_hits, confirm_window : a tentative track is confirmed after ``confirm_hits``
@@ -45,7 +46,17 @@ class TrackerConfig:
     adaptive_max_scale, adaptive_nis_factor : with ``motion="cv"``, a track whose NIS
         exceeds ``adaptive_nis_factor`` × its degrees of freedom raises its acceleration level
         by 1.5× a frame, up to ``adaptive_max_scale`` × ``accel_std_mps2``, and lets it decay
-        back by 5 % a frame (1 turns this off).
+        back by 5 % a frame (1 turns this off, and the acceleration estimate with it). While only
+        one camera updates a track, the raised level applies across that camera's line of
+        sight only: one view says nothing about motion in range, and a raised level there
+        would just let the unobserved range run away.
+    accel_tau_s, accel_level_gain : with ``motion="cv"`` and adaptation on, each track keeps a
+        running estimate of its acceleration (an exponential average, time constant
+        ``accel_tau_s`` s, of the velocity changes its stereo updates settle on; 0 turns it
+        off). Its significant part (shrunk by its noise, James–Stein) is fed into the
+        prediction as a known input, its error variance added to the covariance, so a
+        sustained manoeuvre (a turn, a long acceleration) does not lag; and it keeps the
+        adaptive level at least ``sqrt(1 + accel_level_gain · |a|² / accel_std_mps2²)``.
     max_speed_mps : a track faster than this is implausible for a drone and is deleted
         (a range runaway when only one camera sees it, or a bad initialisation).
     motion : ``"cv"`` (constant velocity, white-noise acceleration) or ``"imm"`` (an
@@ -72,8 +83,10 @@ class TrackerConfig:
     min_drone_size_m: float = 0.1
     max_drone_size_m: float = 1.0
     max_speed_mps: float = 60.0
-    adaptive_max_scale: float = 5.0
+    adaptive_max_scale: float = 10.0
     adaptive_nis_factor: float = 2.0
+    accel_tau_s: float = 0.3
+    accel_level_gain: float = 8.0
     motion: str = "cv"
     imm: ImmConfig = field(default_factory=lambda: ImmConfig(ca_jerk_psd_m2s5=50.0))
 
@@ -84,7 +97,7 @@ class TrackerConfig:
         if self.motion not in ("cv", "imm"):
             raise InputError(f"tracker config motion: must be 'cv' or 'imm', got {self.motion!r}")
         if self.accel_std_mps2 is None:
-            object.__setattr__(self, "accel_std_mps2", 1.5 if self.motion == "cv" else 1.0)
+            object.__setattr__(self, "accel_std_mps2", 0.7 if self.motion == "cv" else 1.0)
         if not isinstance(self.imm, ImmConfig):
             raise InputError(f"tracker config imm: must be an ImmConfig, got {type(self.imm).__name__}")
         for f in fields(self):
@@ -112,7 +125,8 @@ class TrackerConfig:
                 f"got {self.confirm_hits}/{self.confirm_window}")
         if self.iekf_iterations < 1:
             raise InputError(f"tracker config iekf_iterations: must be >= 1, got {self.iekf_iterations}")
-        for name in ("tentative_max_coast_secs", "reacquire_secs", "min_range_m", "size_ratio_sigma"):
+        for name in ("tentative_max_coast_secs", "reacquire_secs", "min_range_m", "size_ratio_sigma", "accel_tau_s",
+                     "accel_level_gain"):
             if getattr(self, name) < 0:
                 raise InputError(f"tracker config {name}: must be >= 0, got {getattr(self, name)}")
         if not self.adaptive_max_scale >= 1.0:

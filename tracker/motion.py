@@ -9,6 +9,8 @@ builds (a test checks it).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 
@@ -29,3 +31,68 @@ def cv_process_noise(dt_secs: float, accel_std_mps2: float) -> np.ndarray:
         p, v = axis, axis + 3
         Q[p, p], Q[p, v], Q[v, p], Q[v, v] = q_pp, q_pv, q_pv, q_vv
     return Q
+
+
+def cv_process_noise_scaled(dt_secs: float, accel_std_mps2: float, scale: np.ndarray,
+                            los: np.ndarray | None = None) -> np.ndarray:
+    """Per-track process noise (N, 6, 6): white acceleration of std ``scale · accel_std_mps2``.
+
+    ``los`` (N, 3), optional: unit lines of sight (world); where a row is non-zero the
+    raised level applies only across it and the acceleration along it keeps the base
+    std ``accel_std_mps2`` (zero rows: isotropic). Per axis pair the blocks are those of
+    :func:`cv_process_noise`: ``Q = B ⊗ A`` with ``B`` its 2×2 block for the base level and
+    ``A = s² I - (s² - 1) l l'`` the acceleration covariance shape.
+    """
+    s2 = np.asarray(scale, dtype=np.float64) ** 2
+    A = s2[:, None, None] * _EYE3
+    if los is not None:
+        A = A - (s2 - 1.0)[:, None, None] * (los[:, :, None] * los[:, None, :])
+    return (_axis_block(dt_secs, accel_std_mps2) * A[:, None, :, None, :]).reshape(-1, 6, 6)
+
+
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
+
+
+@lru_cache(maxsize=64)
+def _axis_block(dt_secs: float, accel_std_mps2: float) -> np.ndarray:
+    """The (2, 2) position/velocity block of one axis of :func:`cv_process_noise`, shaped
+    (1, 2, 1, 2, 1) to broadcast against (N, 1, 3, 1, 3) acceleration shapes; cached."""
+    B = cv_process_noise(dt_secs, accel_std_mps2)[[0, 3]][:, [0, 3]]
+    out = B[None, :, None, :, None].copy()
+    out.setflags(write=False)
+    return out
+
+
+def shrunk_acceleration(mean_mps2: np.ndarray, var_m2s4: np.ndarray, *, with_power: bool = False):
+    """Shrunk acceleration estimates and their error variances, batched over tracks.
+
+    ``mean_mps2 (N, 3)`` is a noisy estimate ``m`` of an acceleration (world, m/s²) whose
+    noise has total variance ``var_m2s4 (N,)`` (summed over the axes, m²/s⁴). The
+    acceleration's own power is estimated by moments, ``τ² = max(|m|² - var, 0)``, and
+    ``m`` is shrunk by ``τ² / |m|² ≈ τ² / (τ² + var)`` (James–Stein): noise alone gives
+    ``|m|² ≈ var`` and no input, a sustained manoeuvre passes through. Returns the
+    shrunk ``(N, 3)`` estimates and their error variance per axis ``(N,)``, the
+    Gaussian posterior's ``shrink · var / 3`` (and ``τ² (N,)``, m²/s⁴, with ``with_power``).
+    """
+    n2 = (mean_mps2 * mean_mps2).sum(axis=1)
+    power = np.maximum(n2 - var_m2s4, 0.0)
+    shrink = power / np.maximum(n2, 1e-300)
+    out = mean_mps2 * shrink[:, None], shrink * var_m2s4 * (1.0 / 3.0)
+    return (*out, power) if with_power else out
+
+
+@lru_cache(maxsize=64)
+def acceleration_input(dt_secs: float) -> tuple[np.ndarray, np.ndarray]:
+    """How a known acceleration input ``a`` (world, m/s²) held over ``dt_secs`` enters a CV
+    prediction of ``[position, velocity]``: ``x += gain · a[[0, 1, 2, 0, 1, 2]]`` with
+    ``gain = [dt²/2 (×3), dt (×3)]`` (6,), and an input error of variance ``σ²`` per axis
+    (uncorrelated between axes) adds ``σ² · spread`` to ``P``, ``spread = G G'`` (6, 6) with
+    ``G = [dt²/2 I; dt I]``. Cached (frame intervals repeat); read-only arrays.
+    """
+    g = np.array([0.5 * dt_secs * dt_secs, dt_secs])
+    gain = np.repeat(g, 3)
+    spread = np.kron(np.outer(g, g), np.eye(3))
+    gain.setflags(write=False)
+    spread.setflags(write=False)
+    return gain, spread

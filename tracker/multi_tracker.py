@@ -20,7 +20,8 @@ Per frame (time from the frame's timestamp, never its index):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Iterable, Iterator
 
@@ -33,7 +34,8 @@ from geometry.triangulation import triangulate
 from tracker import imm, kalman
 from tracker.association import assign, gate_pairs_mahalanobis
 from tracker.config import TrackerConfig
-from tracker.motion import cv_process_noise, cv_transition
+from tracker.motion import (acceleration_input, cv_process_noise, cv_process_noise_scaled, cv_transition,
+                            shrunk_acceleration)
 from tracker.swap import SWAP_DRIFT, SWAP_THRESHOLD, crossed_tracks_log_likelihood, cusum, swap_log_likelihood
 from tracker.track_table import TrackTable
 from tracker.types import CameraDetections, FrameDetections, FrameResult, TrackEvent, TrackStatus
@@ -47,6 +49,9 @@ _TENTATIVE, _CONFIRMED, _COASTING = int(TrackStatus.TENTATIVE), int(TrackStatus.
 _GHOST_STREAK_FRAMES = 3  # frames short of a view before a two-view track's detections are pooled
 _MANOEUVRE_MPS2 = 19.6  # 2 g: the acceleration a drone may show beyond its motion model
 _SPLIT_STREAK_FRAMES = 2  # frames with one view before a track may be merged with another
+_RESTORE_MAX_GAP_SECS = 0.2  # a lost view's candidate must repeat within this time (tracker._restore_stereo)
+_VEL = np.array([3, 4, 5])  # velocity entries of the state
+_XYZXYZ = np.array([0, 1, 2, 0, 1, 2])  # an acceleration's axis for each state entry
 _SWAP_YOUNG_FRAMES = 15  # tracks this young are probed for a crossed partner (tracker.swap)
 
 
@@ -69,6 +74,7 @@ class MultiDroneTracker:
         self._R_px = np.eye(2) * cfg.pixel_sigma_px**2
         self._view_bits = 1 << np.arange(len(self._cameras), dtype=np.int64)
         self._projector = _RigProjector(self._cameras)
+        self._camera_centres = np.stack([c.center_world for c in self._cameras])  # (V, 3) m, world
         self._matcher = LeftoverMatcher(
             self._cameras, pixel_sigma_px=cfg.pixel_sigma_px, gate_sigmas=cfg.epipolar_gate_sigmas,
             min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m, size_ratio_sigma=cfg.size_ratio_sigma,
@@ -76,6 +82,10 @@ class MultiDroneTracker:
         )
         self._pair_F = {(a, b): F for a, b, F in self._matcher.pairs}
         self._imm = replace(cfg.imm, cv_accel_std_mps2=cfg.accel_std_mps2) if cfg.motion == "imm" else None
+        self._adaptive = self._imm is None and cfg.adaptive_max_scale > 1.0
+        self._accel_input = self._adaptive and cfg.accel_tau_s > 0
+        self._dt = 0.0
+        self._restore_seen: dict[int, tuple] = {}  # track ID -> (time, point, covariance) of a lost view's candidate
         self._tracks = TrackTable.empty(cfg.n_models)
         self._dormant = TrackTable.empty(cfg.n_models)  # retired confirmed tracks
         self._dormant_state_s = np.zeros(0)  # time each dormant state refers to (its retirement)
@@ -100,6 +110,7 @@ class MultiDroneTracker:
         self._retire_stale(frame.frame, t, events)
         track_dets, projections = self._associate(views)
         merge = self._merge_split_views(track_dets, views, projections)
+        self._restore_stereo(merge, views, projections, t)
         nis, nis_dof, masks = self._update(merge.update_dets, views, projections)
         masks = self._apply_merge(merge, masks, frame.frame, t, events)
         ids_assigned = self._tracks.ids.copy()
@@ -153,16 +164,37 @@ class MultiDroneTracker:
         if self._time is not None and t < self._time:
             raise InputError(f"frame {frame}: time {t:.6f} s is before the previous frame's {self._time:.6f} s")
         dt = 0.0 if self._time is None else t - self._time
+        self._dt = dt
         if dt > 0 and len(self._tracks):
             if self._imm is not None:
                 self._tracks = self._predict_imm(self._tracks, dt)
             else:
+                tr = self._tracks
                 F, Q = _cv_models(dt, self.config.accel_std_mps2)
-                if self.config.adaptive_max_scale > 1.0 and self._tracks.q_scale.max() > 1.0:
-                    Q = Q * (self._tracks.q_scale**2)[:, None, None]  # per-track manoeuvre level
-                x, P = kalman.predict(self._tracks.x, self._tracks.P, F, Q)
-                self._tracks = self._tracks.with_(x=x, P=P)
+                if self._adaptive and tr.q_scale.max() > 1.0:  # per-track manoeuvre level
+                    Q = Q * (tr.q_scale**2)[:, None, None]
+                    rows, los = self._single_view_los(tr)
+                    if rows.size:  # raised across the one camera's line of sight only
+                        Q[rows] = cv_process_noise_scaled(dt, self.config.accel_std_mps2, tr.q_scale[rows], los)
+                if self._accel_input:  # the acceleration estimate as a known input, its error as noise
+                    gain, spread = acceleration_input(dt)
+                    x, P = kalman.predict(tr.x, tr.P, F, Q + tr.accel_in_var[:, None, None] * spread)
+                    x += tr.accel_in_mps2[:, _XYZXYZ] * gain
+                else:
+                    x, P = kalman.predict(tr.x, tr.P, F, Q)
+                self._tracks = tr.with_(x=x, P=P)
         self._time, self._frame = t, frame
+
+    def _single_view_los(self, tracks: TrackTable) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of the tracks with a raised manoeuvre level whose latest update came from one
+        camera, and (len(rows), 3) their unit lines of sight (world) from that camera."""
+        views = tracks.last_views
+        rows = (((views & (views - 1)) == 0) & (views > 0) & (tracks.q_scale > 1.0)).nonzero()[0]
+        if rows.size == 0:
+            return rows, np.zeros((0, 3))
+        cam = _popcount(views[rows] - 1)  # index of the one set bit
+        d = tracks.x[rows, :3] - self._camera_centres[cam]
+        return rows, d / np.sqrt((d * d).sum(axis=1))[:, None]
 
     def _predict_imm(self, tracks: TrackTable, dt: float) -> TrackTable:
         """IMM interaction + per-model prediction; ``x``/``P`` become the combined prediction
@@ -299,6 +331,7 @@ class MultiDroneTracker:
         extra = self._merged_var[np.ix_(rows, cams)] if self._merged_var is not None else None
         if extra is not None and (extra > 0).any():
             R = R + np.repeat(extra, 2, axis=1)[:, :, None] * np.eye(2 * len(cams))
+        prior = self._tracks
         if self._imm is not None:
             x, P = self._tracks.x.copy(), self._tracks.P.copy()
             tr = self._tracks
@@ -324,23 +357,71 @@ class MultiDroneTracker:
                 x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations)
             self._tracks = self._tracks.with_(x=x, P=P)
         dof[rows] = 2 * got_rc.sum(axis=1)
-        if self._imm is None and self.config.adaptive_max_scale > 1.0:
-            self._adapt_process_noise(rows, nis[rows], dof[rows], missed=masks == 0)
+        if self._adaptive:
+            q_floor = None
+            if self._accel_input:
+                q_floor = self._update_acceleration(prior, rows, got_rc.sum(axis=1) >= 2)
+            self._adapt_process_noise(rows, nis[rows], dof[rows], missed=masks == 0, q_floor=q_floor)
         return nis, dof, masks
 
-    def _adapt_process_noise(self, rows: np.ndarray, nis: np.ndarray, dof: np.ndarray, *, missed: np.ndarray) -> None:
+    def _update_acceleration(self, prior: TrackTable, rows: np.ndarray, stereo: np.ndarray) -> np.ndarray:
+        """Refresh each track's running acceleration estimate; returns (len(rows),) the
+        manoeuvre level it implies for the updated ``rows`` (a floor for ``q_scale``).
+
+        With the acceleration input ``a_in`` of the prediction, the velocity the update
+        settles on changed by ``a_in dt + Δv`` over the frame (``Δv`` the update's velocity
+        correction): ``a_in + Δv / dt`` is this frame's acceleration sample (m/s², world). A
+        stereo update feeds it into an exponential average of time constant ``accel_tau_s``,
+        ``m ← λ m + (1 - λ) a``, ``λ = exp(-dt / τ)``; under a consistent filter the
+        corrections are independent with covariance ``P⁻_vv - P⁺_vv``, so the average's noise
+        variance follows ``var ← λ² var + (1 - λ)² tr(P⁻_vv - P⁺_vv) / dt²``. Frames without
+        a stereo update (one camera: range unobserved; or none) only fade ``m`` by ``λ``, so
+        an acceleration is not extrapolated along a line of sight nobody measures. The level
+        is ``sqrt(1 + κ τ² / σ_a²)`` with ``τ² = max(|m|² - var, 0)`` the acceleration's
+        estimated power and ``κ = accel_level_gain``.
+        """
+        cfg, tr, dt = self.config, self._tracks, self._dt
+        lam = math.exp(-dt / cfg.accel_tau_s) if dt > 0 else 1.0
+        m, var = tr.accel_mps2 * lam, tr.accel_var
+        fed = rows[stereo]
+        if dt > 0 and fed.size:
+            every = fed.size == len(tr)  # the usual frame: no gathers
+            sample = (tr.x[:, 3:] - prior.x[:, 3:]) * (1.0 / dt) + prior.accel_in_mps2  # (N, 3)
+            dP = (prior.P[:, _VEL, _VEL] - tr.P[:, _VEL, _VEL]).sum(axis=1)  # tr(P⁻_vv - P⁺_vv)
+            fed_var = (lam * lam) * var + ((1.0 - lam) / dt) ** 2 * np.maximum(dP, 0.0)
+            if every:
+                m, var = m + (1.0 - lam) * sample, fed_var
+            else:
+                m[fed] += (1.0 - lam) * sample[fed]
+                var = var.copy()
+                var[fed] = fed_var[fed]
+        a_in, a_var, power = shrunk_acceleration(m, var, with_power=True)
+        self._tracks = tr.with_(accel_mps2=m, accel_var=var, accel_in_mps2=a_in, accel_in_var=a_var)
+        level = np.ones(rows.size)
+        if fed.size and dt > 0:
+            level[stereo] = np.sqrt(1.0 + (cfg.accel_level_gain / cfg.accel_std_mps2**2) * power[fed])
+        return level
+
+    def _adapt_process_noise(self, rows: np.ndarray, nis: np.ndarray, dof: np.ndarray, *, missed: np.ndarray,
+                             q_floor: np.ndarray | None = None) -> None:
         """Adjustable process noise (Bar-Shalom, Li & Kirubarajan 2001, §11.2): a track whose
         normalised innovation is well above its expectation is manoeuvring, so its white
         acceleration level goes up (up to ``adaptive_max_scale`` × the base); calm frames let
-        it decay back to the base. One scalar per track keeps the filter a plain CV filter."""
+        it decay back to the base, but not below ``q_floor`` (len(rows),), the level its
+        acceleration estimate implies. One scalar per track keeps the filter a plain CV
+        filter (the prediction spreads it only across the line of sight while a single
+        camera updates the track: ``_single_view_los``)."""
         cfg = self.config
         hot = nis > cfg.adaptive_nis_factor * dof
         # (only after a stereo hit: a track kept alive by one camera has no range to lose)
         confirmed_miss = missed & (self._tracks.status != _TENTATIVE) & ((self._tracks.hits & 1) == 1)
-        if not hot.any() and not confirmed_miss.any() and self._tracks.q_scale.max(initial=1.0) <= 1.0:
+        raised = q_floor is not None and bool((q_floor > 1.0).any())
+        if not hot.any() and not confirmed_miss.any() and not raised and self._tracks.q_scale.max(initial=1.0) <= 1.0:
             return  # all calm: nothing to raise or decay
         q = self._tracks.q_scale.copy()
         q[rows] = np.where(hot, np.minimum(q[rows] * 1.5, cfg.adaptive_max_scale), np.maximum(q[rows] * 0.95, 1.0))
+        if raised:
+            q[rows] = np.minimum(np.maximum(q[rows], q_floor), cfg.adaptive_max_scale)
         # A confirmed track that found nothing in its gate may have started a manoeuvre the
         # gate was too tight for: open it fully for the next frame (it decays back if calm).
         q[confirmed_miss] = cfg.adaptive_max_scale
@@ -403,6 +484,80 @@ class MultiDroneTracker:
             merge.update_dets = update_dets
         return merge
 
+    def _restore_stereo(self, merge: "_SplitMerge", views, projections, t: float) -> None:
+        """Give back its second view to a confirmed track that lost it while the drone stayed in sight.
+
+        A manoeuvre the gate was too tight for can leave a drone's detection in camera ``b``
+        outside its track's gate while camera ``a`` keeps updating it; one view does not
+        observe range, so the track drifts along ``a``'s line of sight and its ``b`` gate
+        never finds the drone again. When a confirmed track has had only view ``a`` for a
+        few frames while predicted inside ``b``, its ``a`` detection is matched (epipolar
+        Hungarian, ``LeftoverMatcher.pair_up``) against the detections of ``b`` no track
+        took. A clutter point on the epipolar line would fit once; the drone fits frame after
+        frame, so the match must repeat: the triangulated point has to lie within reach of
+        the previous frame's candidate (``max_speed_mps`` × the interval, plus 3 σ of both
+        points). Then the track takes both detections and restarts its position there (the
+        split-view merge's restart), keeping its ID and velocity.
+        """
+        tr = self._tracks
+        if len(tr) == 0:
+            self._restore_seen.clear()
+            return
+        base = merge.assigned_dets if merge.assigned_dets is not None else merge.update_dets
+        got = base >= 0
+        lone = (tr.single_streak >= _SPLIT_STREAK_FRAMES) & (got.sum(axis=1) == 1) & (tr.status != _TENTATIVE) \
+            & ~merge.delete
+        if merge.rows:
+            lone[np.asarray(merge.rows)] = False
+        seen, self._restore_seen = self._restore_seen, {}
+        if not lone.any():
+            return
+        ideal_by_view = {v: ideal for v, _, ideal in views}
+        base = base.copy()
+        restored: list[int] = []
+        for a, b, F in self._matcher.pairs:
+            for held, other in ((a, b), (b, a)):
+                if held not in projections or other not in projections:
+                    continue
+                R = (lone & got[:, held] & projections[other][2]).nonzero()[0]
+                if R.size == 0:
+                    continue
+                free = self._free(base[:, other], len(ideal_by_view[other]))
+                if free.size == 0:
+                    continue
+                mine = ideal_by_view[held][base[R, held]]
+                theirs = ideal_by_view[other][free]
+                pa, pb = (mine, theirs) if held == a else (theirs, mine)
+                ia, ib, X, cov = self._matcher.pair_up(a, b, F, pa, pb)
+                rows, dets = (R[ia], free[ib]) if held == a else (R[ib], free[ia])
+                for k in range(rows.size):
+                    r, track_id = int(rows[k]), int(tr.ids[rows[k]])
+                    before = seen.get(track_id)
+                    self._restore_seen[track_id] = (t, X[k], cov[k])
+                    if before is None or not self._same_point(before, (t, X[k], cov[k])):
+                        continue
+                    base[r, other] = dets[k]
+                    lone[r] = False
+                    restored.append(r)
+                    merge.rows.append(r)
+                    merge.pairs.append((a, b))
+                    merge.positions.append(X[k])
+                    merge.covariances.append(cov[k])
+        if restored:
+            merge.restored.extend(restored)
+            merge.assigned_dets = base
+            update_dets = merge.update_dets.copy()
+            update_dets[merge.rows] = -1  # restarted from the triangulation instead
+            merge.update_dets = update_dets
+
+    def _same_point(self, before: tuple, now: tuple) -> bool:
+        """Whether two ``(time_s, point (3,), covariance (3, 3))`` candidates can be one drone."""
+        (t0, X0, C0), (t1, X1, C1) = before, now
+        if not 0.0 < t1 - t0 <= _RESTORE_MAX_GAP_SECS:
+            return False
+        reach = self.config.max_speed_mps * (t1 - t0) + 3.0 * np.sqrt(np.trace(C0) + np.trace(C1))
+        return float(np.linalg.norm(X1 - X0)) <= reach
+
     def _point_fits(self, row: int, position: np.ndarray, covariance: np.ndarray) -> bool:
         """Whether a triangulated point lies inside the 3D gate of track ``row``'s prediction."""
         diff = self._tracks.x[row, :3] - position
@@ -415,11 +570,15 @@ class MultiDroneTracker:
         rows = np.asarray(merge.rows)
         x, P = self._tracks.x.copy(), self._tracks.P.copy()
         x[rows, :3] = np.asarray(merge.positions)
-        x[rows, 3:] = 0.0
+        restarted = rows[~np.isin(rows, merge.restored)]  # a restored track keeps its velocity
+        x[restarted, 3:] = 0.0
         P[rows] = 0.0
         P[rows, :3, :3] = np.asarray(merge.covariances)
         P[rows, 3:, 3:] = np.eye(3) * self.config.init_speed_std_mps**2
-        self._tracks = self._tracks.with_(x=x, P=P)
+        forget = {k: getattr(self._tracks, k).copy() for k in ("accel_mps2", "accel_var", "accel_in_mps2", "accel_in_var")}
+        for column in forget.values():
+            column[rows] = 0.0  # a restart forgets the old (wrong) track's motion
+        self._tracks = self._tracks.with_(x=x, P=P, **forget)
         if self._imm is not None:
             cols = self._new_models(x[rows], P[rows])
             self._tracks = self._tracks.with_(**{k: _set_rows(getattr(self._tracks, k), rows, v) for k, v in cols.items()})
@@ -468,7 +627,8 @@ class MultiDroneTracker:
             for i in np.flatnonzero(drop_tentative):
                 why = "not confirmed in time" if since[i] <= cfg.tentative_max_coast_secs else "lost before confirmation"
                 events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted", why))
-        tr = tr.with_(status=status, hits=hits, n_frames=n_frames, last_update_s=last)
+        tr = tr.with_(status=status, hits=hits, n_frames=n_frames, last_update_s=last,
+                      last_views=np.where(updated, masks, tr.last_views))
         if retire.any():
             self._retire(tr.select(retire), t, frame, events)
         alive = ~(drop_tentative | retire | force_delete)
@@ -780,6 +940,8 @@ class MultiDroneTracker:
                           born_s=np.full(n, t), last_update_s=np.full(n, t), hits=np.ones(n, np.int64),
                           n_frames=np.ones(n, np.int64), short_streak=np.zeros(n, np.int64),
                           single_streak=np.zeros(n, np.int64), q_scale=np.ones(n), swap_score=np.zeros(n),
+                          accel_mps2=np.zeros((n, 3)), accel_var=np.zeros(n), accel_in_mps2=np.zeros((n, 3)),
+                          accel_in_var=np.zeros(n), last_views=np.zeros(n, np.int64),
                           **self._new_models(x, P))
         self._tracks = self._tracks.concat(born)
         for k in range(n):
@@ -858,6 +1020,7 @@ class _SplitMerge:
     delete: np.ndarray
     partner: np.ndarray
     assigned_dets: np.ndarray | None = None
+    restored: list = field(default_factory=list)  # rows of ``rows`` that got their second view back
 
 
 def _stacked_projection(cameras):

@@ -15,7 +15,12 @@ class TrackTable:
     frames since birth; ``short_streak`` counts consecutive frames in which the track got
     fewer views than it was predicted to be in (while still getting two), ``single_streak``
     consecutive frames with exactly one view, ``q_scale`` the track's adaptive process-noise
-    factor (1 when calm), ``swap_score`` the CUSUM of the evidence that its two-view pair is
+    factor (1 when calm), ``accel_mps2 (N, 3)`` its running estimate of the acceleration (world,
+    m/s², refreshed by stereo updates) and ``accel_var`` that estimate's noise variance (summed
+    over the axes, m²/s⁴), ``accel_in_mps2 (N, 3)`` / ``accel_in_var`` the part of it the next
+    prediction takes as a known input and that input's error variance per axis (m²/s⁴, see
+    ``tracker.motion.shrunk_acceleration``), ``last_views`` the camera bit mask of its latest update (0: none
+    yet), ``swap_score`` the CUSUM of the evidence that its two-view pair is
     two drones crossed (``tracker.swap``, log-likelihood units, 0 when none); times are
     seconds on the frames' clock. With an IMM, ``model_x (N, r, 9)``, ``model_P (N, r, 9, 9)``
     and ``mode_probs (N, r)`` hold each motion model's state ``[p, v, a]`` (r = 0 otherwise)
@@ -34,6 +39,11 @@ class TrackTable:
     single_streak: np.ndarray
     q_scale: np.ndarray
     swap_score: np.ndarray
+    accel_mps2: np.ndarray
+    accel_var: np.ndarray
+    accel_in_mps2: np.ndarray
+    accel_in_var: np.ndarray
+    last_views: np.ndarray
     model_x: np.ndarray
     model_P: np.ndarray
     mode_probs: np.ndarray
@@ -45,7 +55,8 @@ class TrackTable:
             ids=np.zeros(0, np.int64), x=np.zeros((0, 6)), P=np.zeros((0, 6, 6)), status=np.zeros(0, np.int8),
             born_s=np.zeros(0), last_update_s=np.zeros(0), hits=np.zeros(0, np.int64), n_frames=np.zeros(0, np.int64),
             short_streak=np.zeros(0, np.int64), single_streak=np.zeros(0, np.int64), q_scale=np.zeros(0),
-            swap_score=np.zeros(0),
+            swap_score=np.zeros(0), accel_mps2=np.zeros((0, 3)), accel_var=np.zeros(0),
+            accel_in_mps2=np.zeros((0, 3)), accel_in_var=np.zeros(0), last_views=np.zeros(0, np.int64),
         )
 
     def __len__(self) -> int:

@@ -133,8 +133,9 @@ class LeftoverMatcher:
         Returns (ia, ib, positions (K, 3), covariances (K, 3, 3)) of the admissible matches.
         """
         ma, mb, X = self._pair_candidates(a, b, F, pa, pb)
-        if ma.size:
-            X = triangulate(self._projections[[a, b]], np.stack([pa[ma], pb[mb]], axis=1), refine_iters=3)
+        if ma.size == 0:
+            return ma, mb, np.zeros((0, 3)), np.zeros((0, 3, 3))
+        X = triangulate(self._projections[[a, b]], np.stack([pa[ma], pb[mb]], axis=1), refine_iters=3)
         cov = triangulation_covariance(self._projections[[a, b]], X, pixel_sigma_px=self._sigma)
         ok = np.all(np.isfinite(cov), axis=(1, 2))
         return ma[ok], mb[ok], X[ok], cov[ok]

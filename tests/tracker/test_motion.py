@@ -51,3 +51,54 @@ def test_transition_composes_over_time() -> None:
     # F(a) F(b) = F(a + b): predicting in two steps equals one step over the sum.
     np.testing.assert_allclose(cv_transition(0.3) @ cv_transition(0.45), cv_transition(0.75), atol=1e-15)
     np.testing.assert_array_equal(cv_transition(0.0), np.eye(6))
+
+
+def test_scaled_process_noise_is_isotropic_without_a_line_of_sight() -> None:
+    from tracker.motion import cv_process_noise_scaled
+
+    scale = np.array([1.0, 2.0, 3.5])
+    Q = cv_process_noise_scaled(0.05, 1.2, scale)
+    for k, s in enumerate(scale):
+        np.testing.assert_allclose(Q[k], cv_process_noise(0.05, 1.2 * s), rtol=1e-12)
+
+
+def test_scaled_process_noise_keeps_the_base_level_along_the_line_of_sight() -> None:
+    from tracker.motion import cv_process_noise_scaled
+
+    dt, sigma, s = 0.04, 0.8, 4.0
+    los = np.array([[0.0, 0.6, 0.8], [0.0, 0.0, 0.0]])
+    Q = cv_process_noise_scaled(dt, sigma, np.array([s, s]), los)
+    base = cv_process_noise(dt, sigma)
+    for k in range(2):
+        np.testing.assert_allclose(Q[k], Q[k].T, atol=0.0)
+        assert np.linalg.eigvalsh(Q[k]).min() > -1e-15
+    l6 = np.concatenate([los[0], np.zeros(3)])  # the position part along the line of sight
+    across = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert l6 @ Q[0] @ l6 == pytest.approx(base[0, 0])  # calm level along it
+    assert across @ Q[0] @ across == pytest.approx(s * s * base[0, 0])  # raised across it
+    np.testing.assert_allclose(Q[1], s * s * base, rtol=1e-12)  # zero row: isotropic
+
+
+def test_shrunk_acceleration_passes_a_strong_signal_and_drops_noise() -> None:
+    from tracker.motion import shrunk_acceleration
+
+    m = np.array([[3.0, 4.0, 0.0], [0.1, 0.0, 0.0]])
+    var = np.array([1.0, 1.0])  # |m|² = 25 ≫ 1 and 0.01 ≪ 1
+    a, a_var = shrunk_acceleration(m, var)
+    np.testing.assert_allclose(a[0], m[0] * 24.0 / 25.0)
+    np.testing.assert_array_equal(a[1], 0.0)
+    assert a_var[0] == pytest.approx(24.0 / 25.0 / 3.0) and a_var[1] == 0.0
+
+
+def test_acceleration_input_moves_the_prediction_and_widens_it() -> None:
+    from tracker.motion import acceleration_input
+
+    dt = 0.1
+    a = np.array([[2.0, 0.0, -1.0]])
+    gain, spread = acceleration_input(dt)
+    moved = a[:, [0, 1, 2, 0, 1, 2]] * gain  # what the input adds to a state [p, v]
+    np.testing.assert_allclose(moved[0, :3], 0.5 * dt * dt * a[0])  # p += a dt²/2
+    np.testing.assert_allclose(moved[0, 3:], dt * a[0])  # v += a dt
+    G = np.vstack([0.5 * dt * dt * np.eye(3), dt * np.eye(3)])
+    np.testing.assert_allclose(spread, G @ G.T, rtol=1e-15)
+    assert np.linalg.eigvalsh(spread).min() > -1e-18  # a covariance shape: PSD

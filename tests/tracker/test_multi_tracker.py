@@ -223,3 +223,102 @@ def test_fixed_process_noise_when_adaptation_is_off():
         p = p + np.array([[0.0, 0.0, 0.4 * (k > 30)]])  # a jump-like manoeuvre
         tracker.step(_frame(k, k / 30, p, rng, sigma=0.5))
     assert np.all(tracker._tracks.q_scale == 1.0)
+
+
+def test_a_steady_turn_is_tracked_without_lag_by_the_acceleration_estimate():
+    # A 20 m-range coordinated turn (|a| = 3 m/s²): the running acceleration estimate follows
+    # the centripetal acceleration, and with it fed into the prediction the error is smaller
+    # than with the estimate off.
+    def flight_error(cfg: TrackerConfig) -> tuple[float, np.ndarray]:
+        rng = np.random.default_rng(21)
+        tracker = MultiDroneTracker(RIG, cfg)
+        centre, radius, speed = np.array([0.0, 20.0, 0.0]), 3.0, 3.0
+        w = speed / radius
+        errs, accel = [], None
+        for k in range(240):
+            t = k / 30
+            p = centre + radius * np.array([np.cos(w * t), np.sin(w * t), 0.0])
+            r = tracker.step(_frame(k, t, p[None], rng, sigma=0.5))
+            if t > 3.0 and r.reported().any():
+                errs.append(np.linalg.norm(r.states[r.reported()][0, :3] - p))
+                accel = (tracker._tracks.accel_mps2[0], -radius * w * w * np.array([np.cos(w * t), np.sin(w * t), 0.0]))
+        return float(np.sqrt(np.mean(np.square(errs)))), accel
+
+    on, (a_est, a_true) = flight_error(TrackerConfig(pixel_sigma_px=0.5))
+    off, _ = flight_error(TrackerConfig(pixel_sigma_px=0.5, accel_tau_s=0.0))
+    assert np.linalg.norm(a_est - a_true) < 0.4 * np.linalg.norm(a_true)
+    assert on < off
+
+
+def test_one_camera_does_not_raise_the_noise_along_its_line_of_sight():
+    # A confirmed track updated by the left camera only, with a raised manoeuvre level:
+    # the predicted covariance grows across the left line of sight, not along it.
+    rng = np.random.default_rng(5)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
+    p = np.array([[1.0, 15.0, 0.5]])
+    for k in range(30):
+        tracker.step(_frame(k, k / 30, p, rng))
+    tracker.step(_frame(30, 30 / 30, p, rng, cameras=("left",)))
+    assert tracker._tracks.last_views[0] == 0b01
+    tracker._tracks = tracker._tracks.with_(q_scale=np.full(1, 6.0))
+    P0 = tracker._tracks.P[0].copy()
+    tracker.step(FrameDetections(frame=31, time_s=31 / 30, views={}))  # predict only
+    grow = tracker._tracks.P[0] - P0
+    los = p[0] - RIG.camera("left").center_world
+    los /= np.linalg.norm(los)
+    across = np.cross(los, [0.0, 0.0, 1.0])
+    across /= np.linalg.norm(across)
+    base = (0.7 / 30) ** 2  # velocity variance one calm step adds (accel_std 0.7 m/s²)
+    assert los @ grow[3:, 3:] @ los < 1.5 * base
+    assert across @ grow[3:, 3:] @ across > 20 * base
+
+
+def _los_jump_flight(jump_m: float):
+    """A drone at 12 m whose left detection is hidden for frames 30-39 while it moves ``jump_m``
+    along the right camera's line of sight (unseen by the one camera left)."""
+    right = RIG.camera("right").center_world
+    p_start = np.array([0.5, 12.0, 0.2])
+    los = (p_start - right) / np.linalg.norm(p_start - right)
+    frames = []
+    for k in range(60):
+        p = p_start + los * jump_m * np.clip((k - 30) / 10.0, 0.0, 1.0)
+        frames.append((k, k / 30, p[None], {"left": np.array([30 <= k < 40])}))
+    return frames
+
+
+def test_a_track_that_lost_its_second_view_gets_it_back():
+    # While only the right camera updates the track, the drone moves 3 m in range: when the
+    # left detection returns it is far outside the track's left gate. The repeated epipolar
+    # match of the free left detection with the track's right one restores it, same ID.
+    rng = np.random.default_rng(3)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
+    results, truth = [], []
+    for k, t, p, hide in _los_jump_flight(3.0):
+        results.append(tracker.step(_frame(k, t, p, rng, hide=hide if hide["left"][0] else None)))
+        truth.append(p[0])
+    ids_before, _ = _nearest_ids(results[29], truth[29][None])
+    for r, p in zip(results[50:], truth[50:]):
+        rep = r.reported()
+        assert r.track_ids[rep].tolist() == ids_before.tolist()  # one track, the same ID
+        assert r.camera_masks[rep][0] == 0b11  # both views again
+        assert np.linalg.norm(r.states[rep][0, :3] - p) < 0.3
+
+
+def test_one_epipolar_coincidence_does_not_move_a_single_view_track():
+    # The drone's left view is hidden for 2 s; one frame has a clutter detection on the right
+    # detection's epipolar line at a wrong range. A single fit is no evidence: nothing changes.
+    rng = np.random.default_rng(4)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
+    p = np.array([[0.5, 12.0, 0.2]])
+    for k in range(30):
+        tracker.step(_frame(k, k / 30, p, rng))
+    right_ray = p[0] - RIG.camera("right").center_world
+    ghost = RIG.camera("left").project((RIG.camera("right").center_world + right_ray * 1.5)[None])  # 6 m on
+    for k in range(30, 90):
+        f = _frame(k, k / 30, p, rng, hide={"left": np.array([True])})
+        if k == 40:
+            f.views["left"] = CameraDetections(ghost, np.full((1, 2), 8.0), np.ones(1))
+        r = tracker.step(f)
+        rep = r.reported()
+        assert rep.sum() == 1
+        assert np.linalg.norm(r.states[rep][0, :3] - p[0]) < 0.5
