@@ -33,37 +33,6 @@ def cv_process_noise(dt_secs: float, accel_std_mps2: float) -> np.ndarray:
     return Q
 
 
-def cv_process_noise_scaled(dt_secs: float, accel_std_mps2: float, scale: np.ndarray,
-                            los: np.ndarray | None = None) -> np.ndarray:
-    """Per-track process noise (N, 6, 6): white acceleration of std ``scale · accel_std_mps2``.
-
-    ``los`` (N, 3), optional: unit lines of sight (world); where a row is non-zero the
-    raised level applies only across it and the acceleration along it keeps the base
-    std ``accel_std_mps2`` (zero rows: isotropic). Per axis pair the blocks are those of
-    :func:`cv_process_noise`: ``Q = B ⊗ A`` with ``B`` its 2×2 block for the base level and
-    ``A = s² I - (s² - 1) l l'`` the acceleration covariance shape.
-    """
-    s2 = np.asarray(scale, dtype=np.float64) ** 2
-    A = s2[:, None, None] * _EYE3
-    if los is not None:
-        A = A - (s2 - 1.0)[:, None, None] * (los[:, :, None] * los[:, None, :])
-    return (_axis_block(dt_secs, accel_std_mps2) * A[:, None, :, None, :]).reshape(-1, 6, 6)
-
-
-_EYE3 = np.eye(3)
-_EYE3.setflags(write=False)
-
-
-@lru_cache(maxsize=64)
-def _axis_block(dt_secs: float, accel_std_mps2: float) -> np.ndarray:
-    """The (2, 2) position/velocity block of one axis of :func:`cv_process_noise`, shaped
-    (1, 2, 1, 2, 1) to broadcast against (N, 1, 3, 1, 3) acceleration shapes; cached."""
-    B = cv_process_noise(dt_secs, accel_std_mps2)[[0, 3]][:, [0, 3]]
-    out = B[None, :, None, :, None].copy()
-    out.setflags(write=False)
-    return out
-
-
 def shrunk_acceleration(mean_mps2: np.ndarray, var_m2s4: np.ndarray, *, with_power: bool = False):
     """Shrunk acceleration estimates and their error variances, batched over tracks.
 

@@ -34,8 +34,7 @@ from geometry.triangulation import triangulate
 from tracker import imm, kalman
 from tracker.association import assign, gate_pairs_mahalanobis
 from tracker.config import TrackerConfig
-from tracker.motion import (acceleration_input, cv_process_noise, cv_process_noise_scaled, cv_transition,
-                            shrunk_acceleration)
+from tracker.motion import acceleration_input, cv_process_noise, cv_transition, shrunk_acceleration
 from tracker.swap import SWAP_DRIFT, SWAP_THRESHOLD, crossed_tracks_log_likelihood, cusum, swap_log_likelihood
 from tracker.track_table import TrackTable
 from tracker.types import CameraDetections, FrameDetections, FrameResult, TrackEvent, TrackStatus
@@ -74,7 +73,6 @@ class MultiDroneTracker:
         self._R_px = np.eye(2) * cfg.pixel_sigma_px**2
         self._view_bits = 1 << np.arange(len(self._cameras), dtype=np.int64)
         self._projector = _RigProjector(self._cameras)
-        self._camera_centres = np.stack([c.center_world for c in self._cameras])  # (V, 3) m, world
         self._matcher = LeftoverMatcher(
             self._cameras, pixel_sigma_px=cfg.pixel_sigma_px, gate_sigmas=cfg.epipolar_gate_sigmas,
             min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m, size_ratio_sigma=cfg.size_ratio_sigma,
@@ -118,17 +116,20 @@ class MultiDroneTracker:
         self._pre_swap, self._pre_n_frames = self._tracks.swap_score, self._tracks.n_frames
         events += self._lifecycle(frame.frame, t, masks, merge.delete)
         alive = self._alive_rows
-        assigned = (merge.assigned_dets if merge.assigned_dets is not None else track_dets).copy()
-        dead = np.ones(assigned.shape[0], bool)
-        dead[alive] = False
-        assigned[dead] = -1  # detections of tracks deleted this frame are free again
+        assigned = merge.assigned_dets if merge.assigned_dets is not None else track_dets
+        all_alive = alive.size == assigned.shape[0]
+        if not all_alive:
+            assigned = assigned.copy()
+            dead = np.ones(assigned.shape[0], bool)
+            dead[alive] = False
+            assigned[dead] = -1  # detections of tracks deleted this frame are free again
         assignments = self._assignment_map(views, assigned, ids_assigned, alive)
         holders = self._two_view_holders(assigned, projections, views, alive)
         swapping = self._swap_suspects(assigned, views, alive)
         holders |= swapping
-        owner = np.full(assigned.shape, -1, dtype=np.int64)  # post-lifecycle row holding a contested detection
-        swap_rows = None
+        swap_rows = owner = None
         if holders.any():
+            owner = np.full(assigned.shape, -1, dtype=np.int64)  # post-lifecycle row holding a contested detection
             post_row = np.full(assigned.shape[0], -1, dtype=np.int64)
             post_row[alive] = np.arange(alive.size)
             owner[holders] = post_row[holders][:, None]
@@ -139,14 +140,15 @@ class MultiDroneTracker:
         else:
             free = assigned
         leftovers = self._leftovers(views, free)
-        contested = [None if idx is None or not holders.any() else self._owner_of(idx, owner[:, v], assigned[:, v])
+        contested = [None if idx is None or owner is None else self._owner_of(idx, owner[:, v], assigned[:, v])
                      for v, idx in enumerate(leftovers)]
         candidates, n_new, removed = self._spawn(frame.frame, t, leftovers, contested, views, events, assignments,
                                                  swap_rows)
-        keep_rows = ~removed
-        nis = np.concatenate([nis[alive][keep_rows], np.full(n_new, np.nan)])
-        nis_dof = np.concatenate([nis_dof[alive][keep_rows], np.zeros(n_new, np.int64)])
-        masks = np.concatenate([masks[alive][keep_rows], np.zeros(n_new, np.int64)])
+        if n_new or not all_alive or removed.any():
+            keep_rows = ~removed
+            nis = np.concatenate([nis[alive][keep_rows], np.full(n_new, np.nan)])
+            nis_dof = np.concatenate([nis_dof[alive][keep_rows], np.zeros(n_new, np.int64)])
+            masks = np.concatenate([masks[alive][keep_rows], np.zeros(n_new, np.int64)])
         measurements = self._measurements(views, assigned, candidates) if self._report_measurements else np.zeros((0, 3))
         tr = self._tracks
         return FrameResult(
@@ -159,7 +161,7 @@ class MultiDroneTracker:
 
     # ------------------------------------------------------------------ steps
     def _advance_time(self, frame: int, t: float) -> None:
-        if not np.isfinite(t):
+        if not math.isfinite(t):
             raise InputError(f"frame {frame}: time must be finite, got {t}")
         if self._time is not None and t < self._time:
             raise InputError(f"frame {frame}: time {t:.6f} s is before the previous frame's {self._time:.6f} s")
@@ -172,10 +174,10 @@ class MultiDroneTracker:
                 tr = self._tracks
                 F, Q = _cv_models(dt, self.config.accel_std_mps2)
                 if self._adaptive and tr.q_scale.max() > 1.0:  # per-track manoeuvre level
-                    Q = Q * (tr.q_scale**2)[:, None, None]
-                    rows, los = self._single_view_los(tr)
-                    if rows.size:  # raised across the one camera's line of sight only
-                        Q[rows] = cv_process_noise_scaled(dt, self.config.accel_std_mps2, tr.q_scale[rows], los)
+                    # ... but the calm level while a single camera updates the track: one view
+                    # does not observe range, and a raised level would let it run away.
+                    views = tr.last_views
+                    Q = Q * np.where((views & (views - 1)) == 0, 1.0, tr.q_scale**2)[:, None, None]
                 if self._accel_input:  # the acceleration estimate as a known input, its error as noise
                     gain, spread = acceleration_input(dt)
                     x, P = kalman.predict(tr.x, tr.P, F, Q + tr.accel_in_var[:, None, None] * spread)
@@ -184,17 +186,6 @@ class MultiDroneTracker:
                     x, P = kalman.predict(tr.x, tr.P, F, Q)
                 self._tracks = tr.with_(x=x, P=P)
         self._time, self._frame = t, frame
-
-    def _single_view_los(self, tracks: TrackTable) -> tuple[np.ndarray, np.ndarray]:
-        """Rows of the tracks with a raised manoeuvre level whose latest update came from one
-        camera, and (len(rows), 3) their unit lines of sight (world) from that camera."""
-        views = tracks.last_views
-        rows = (((views & (views - 1)) == 0) & (views > 0) & (tracks.q_scale > 1.0)).nonzero()[0]
-        if rows.size == 0:
-            return rows, np.zeros((0, 3))
-        cam = _popcount(views[rows] - 1)  # index of the one set bit
-        d = tracks.x[rows, :3] - self._camera_centres[cam]
-        return rows, d / np.sqrt((d * d).sum(axis=1))[:, None]
 
     def _predict_imm(self, tracks: TrackTable, dt: float) -> TrackTable:
         """IMM interaction + per-model prediction; ``x``/``P`` become the combined prediction
@@ -246,7 +237,7 @@ class MultiDroneTracker:
         J_all = J_v.reshape(-1, 2, 3)
         S_all = ((J_v @ P_pos[None]) @ np.ascontiguousarray(np.swapaxes(J_v, -1, -2))).reshape(-1, 2, 2)
         S_inv, logdet, lam_max = _inverse_2x2(S_all + self._R_px)
-        centre, reach = self._projector.centre_px[seen_views, None], self._projector.reach_px[seen_views, None]
+        *_, centre, reach = self._projector.subset(seen_views)
         inside_v = (depth_v > _MIN_DEPTH_M) & (np.abs(uv_v - centre) <= reach).all(axis=-1)
         inside = inside_v.reshape(-1)
         uv_rows, J_rows, inside_rows = list(uv_v), list(J_v), list(inside_v)
@@ -409,8 +400,7 @@ class MultiDroneTracker:
         acceleration level goes up (up to ``adaptive_max_scale`` × the base); calm frames let
         it decay back to the base, but not below ``q_floor`` (len(rows),), the level its
         acceleration estimate implies. One scalar per track keeps the filter a plain CV
-        filter (the prediction spreads it only across the line of sight while a single
-        camera updates the track: ``_single_view_los``)."""
+        filter (the prediction uses the calm level while a single camera updates the track)."""
         cfg = self.config
         hot = nis > cfg.adaptive_nis_factor * dof
         # (only after a stereo hit: a track kept alive by one camera has no range to lose)
@@ -595,22 +585,30 @@ class MultiDroneTracker:
         tr = self._tracks
         events: list[TrackEvent] = []
         updated = masks > 0
+        every = bool(updated.all())  # the usual frame: no coasting, no one times out
         stereo = _popcount(masks) >= 2
         window = (1 << cfg.confirm_window) - 1
         hits = ((tr.hits << 1) | stereo) & window
         n_frames = tr.n_frames + 1
-        last = np.where(updated, t, tr.last_update_s)
         status = tr.status.copy()
         tentative = status == _TENTATIVE
-        confirm = tentative & (_popcount(hits) >= cfg.confirm_hits)
-        since = t - last
-        confirm &= ~force_delete
-        drop_tentative = tentative & ~confirm & ~force_delete & ((n_frames >= cfg.confirm_window) | (since > cfg.tentative_max_coast_secs))
+        confirm = tentative & (_popcount(hits) >= cfg.confirm_hits) & ~force_delete
         was_confirmed = status == _CONFIRMED
-        confirmed_like = ~tentative | confirm
-        status[confirmed_like & updated] = _CONFIRMED
-        status[confirmed_like & ~updated] = _COASTING
-        retire = confirmed_like & (since > cfg.max_coast_secs) & ~force_delete
+        if every:
+            last = np.full(len(tr), t)
+            since = np.zeros(len(tr))
+            drop_tentative = tentative & ~confirm & ~force_delete & (n_frames >= cfg.confirm_window)
+            status[~tentative | confirm] = _CONFIRMED
+            retire = np.zeros(len(tr), bool)
+        else:
+            last = np.where(updated, t, tr.last_update_s)
+            since = t - last
+            drop_tentative = tentative & ~confirm & ~force_delete & ((n_frames >= cfg.confirm_window)
+                                                                     | (since > cfg.tentative_max_coast_secs))
+            confirmed_like = ~tentative | confirm
+            status[confirmed_like & updated] = _CONFIRMED
+            status[confirmed_like & ~updated] = _COASTING
+            retire = confirmed_like & (since > cfg.max_coast_secs) & ~force_delete
         implausible = ~force_delete & self._implausible(tr)
         if implausible.any():
             for i in np.flatnonzero(implausible):
@@ -620,7 +618,7 @@ class MultiDroneTracker:
             retire &= ~implausible
             drop_tentative &= ~implausible
         started_coasting = was_confirmed & ~updated & ~retire
-        if started_coasting.any():
+        if not every and started_coasting.any():
             for i in np.flatnonzero(started_coasting):
                 events.append(TrackEvent(t, frame, int(tr.ids[i]), "coasting", "no detection in any camera"))
         if drop_tentative.any():
@@ -628,8 +626,8 @@ class MultiDroneTracker:
                 why = "not confirmed in time" if since[i] <= cfg.tentative_max_coast_secs else "lost before confirmation"
                 events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted", why))
         tr = tr.with_(status=status, hits=hits, n_frames=n_frames, last_update_s=last,
-                      last_views=np.where(updated, masks, tr.last_views))
-        if retire.any():
+                      last_views=masks if every else np.where(updated, masks, tr.last_views))
+        if not every and retire.any():
             self._retire(tr.select(retire), t, frame, events)
         alive = ~(drop_tentative | retire | force_delete)
         self._alive_rows = alive.nonzero()[0]
@@ -1069,10 +1067,20 @@ class _RigProjector:
         self.size = np.array([[c.width, c.height] for c in cameras], dtype=float)
         self.centre_px = 0.5 * self.size  # (V, 2) image centre
         self.reach_px = self.centre_px + _VISIBLE_MARGIN_PX  # (V, 2) half extent of the visible area
+        self._subsets: dict[tuple[int, ...], tuple[np.ndarray, ...]] = {}
+
+    def subset(self, views: list[int]) -> tuple[np.ndarray, ...]:
+        """(M, M', Kt, R3, centre, reach) of ``views``, stacked once per distinct camera set."""
+        key = tuple(views)
+        got = self._subsets.get(key)
+        if got is None:
+            got = self._subsets[key] = (self.M[views], self.MT[views], self.p4[views], self.R3[views],
+                                        self.centre_px[views, None], self.reach_px[views, None])
+        return got
 
     def project(self, views: list[int], points_world: np.ndarray):
         """(V', N, 2) ideal px, (V', N, 2, 3) Jacobians, (V', N) depths for ``views``."""
-        M, MT, p4, R3 = self.M[views], self.MT[views], self.p4[views], self.R3[views]
+        M, MT, p4, R3, _, _ = self.subset(views)
         p = points_world @ MT + p4[:, None, :]  # (V', N, 3) = K (R X + t)
         z = p[..., 2:]
         inv_z = 1.0 / z

@@ -53,32 +53,6 @@ def test_transition_composes_over_time() -> None:
     np.testing.assert_array_equal(cv_transition(0.0), np.eye(6))
 
 
-def test_scaled_process_noise_is_isotropic_without_a_line_of_sight() -> None:
-    from tracker.motion import cv_process_noise_scaled
-
-    scale = np.array([1.0, 2.0, 3.5])
-    Q = cv_process_noise_scaled(0.05, 1.2, scale)
-    for k, s in enumerate(scale):
-        np.testing.assert_allclose(Q[k], cv_process_noise(0.05, 1.2 * s), rtol=1e-12)
-
-
-def test_scaled_process_noise_keeps_the_base_level_along_the_line_of_sight() -> None:
-    from tracker.motion import cv_process_noise_scaled
-
-    dt, sigma, s = 0.04, 0.8, 4.0
-    los = np.array([[0.0, 0.6, 0.8], [0.0, 0.0, 0.0]])
-    Q = cv_process_noise_scaled(dt, sigma, np.array([s, s]), los)
-    base = cv_process_noise(dt, sigma)
-    for k in range(2):
-        np.testing.assert_allclose(Q[k], Q[k].T, atol=0.0)
-        assert np.linalg.eigvalsh(Q[k]).min() > -1e-15
-    l6 = np.concatenate([los[0], np.zeros(3)])  # the position part along the line of sight
-    across = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    assert l6 @ Q[0] @ l6 == pytest.approx(base[0, 0])  # calm level along it
-    assert across @ Q[0] @ across == pytest.approx(s * s * base[0, 0])  # raised across it
-    np.testing.assert_allclose(Q[1], s * s * base, rtol=1e-12)  # zero row: isotropic
-
-
 def test_shrunk_acceleration_passes_a_strong_signal_and_drops_noise() -> None:
     from tracker.motion import shrunk_acceleration
 

@@ -250,27 +250,25 @@ def test_a_steady_turn_is_tracked_without_lag_by_the_acceleration_estimate():
     assert on < off
 
 
-def test_one_camera_does_not_raise_the_noise_along_its_line_of_sight():
-    # A confirmed track updated by the left camera only, with a raised manoeuvre level:
-    # the predicted covariance grows across the left line of sight, not along it.
-    rng = np.random.default_rng(5)
-    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
-    p = np.array([[1.0, 15.0, 0.5]])
-    for k in range(30):
-        tracker.step(_frame(k, k / 30, p, rng))
-    tracker.step(_frame(30, 30 / 30, p, rng, cameras=("left",)))
-    assert tracker._tracks.last_views[0] == 0b01
-    tracker._tracks = tracker._tracks.with_(q_scale=np.full(1, 6.0))
-    P0 = tracker._tracks.P[0].copy()
-    tracker.step(FrameDetections(frame=31, time_s=31 / 30, views={}))  # predict only
-    grow = tracker._tracks.P[0] - P0
-    los = p[0] - RIG.camera("left").center_world
-    los /= np.linalg.norm(los)
-    across = np.cross(los, [0.0, 0.0, 1.0])
-    across /= np.linalg.norm(across)
+def test_one_camera_keeps_the_calm_process_noise():
+    # A confirmed track with a raised manoeuvre level: predicted from a stereo update the
+    # velocity variance grows at the raised level; from a one-camera update (range not
+    # observed) at the calm level, in every direction.
+    def growth(cameras) -> np.ndarray:
+        rng = np.random.default_rng(5)
+        tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
+        p = np.array([[1.0, 15.0, 0.5]])
+        for k in range(30):
+            tracker.step(_frame(k, k / 30, p, rng))
+        tracker.step(_frame(30, 30 / 30, p, rng, cameras=cameras))
+        tracker._tracks = tracker._tracks.with_(q_scale=np.full(1, 6.0))
+        P0 = tracker._tracks.P[0].copy()
+        tracker.step(FrameDetections(frame=31, time_s=31 / 30, views={}))  # predict only
+        return np.linalg.eigvalsh(tracker._tracks.P[0, 3:, 3:] - P0[3:, 3:])
+
     base = (0.7 / 30) ** 2  # velocity variance one calm step adds (accel_std 0.7 m/s²)
-    assert los @ grow[3:, 3:] @ los < 1.5 * base
-    assert across @ grow[3:, 3:] @ across > 20 * base
+    assert np.all(growth(("left",)) < 1.5 * base)
+    assert np.all(growth(("left", "right")) > 20 * base)
 
 
 def _los_jump_flight(jump_m: float):
