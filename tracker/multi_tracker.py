@@ -28,6 +28,7 @@ from typing import Iterable, Iterator
 import numpy as np
 from scipy.spatial import cKDTree
 
+from geometry.epipolar import epipolar_distances
 from geometry.errors import InputError
 from geometry.rig import Rig
 from geometry.triangulation import triangulate
@@ -278,17 +279,17 @@ class MultiDroneTracker:
         """
         if mr.size == 0 or ri.size == mr.size:
             return None  # no detection was wanted by a track that went without: nothing merged
-        extra = np.zeros((N, len(self._cameras)))
         owner = np.full(n_dets, -1, dtype=np.int64)
         owner[md] = mr
         got = np.zeros(uv.shape[0], bool)
         got[mr] = True
         contested = (~got[ri]) & (owner[di] >= 0)
-        for row, det in zip(ri[contested], di[contested]):
-            own = owner[det]
-            sep2 = float(np.sum((uv[row] - uv[own]) ** 2))
-            v = views[own // N]
-            extra[own % N, v] = max(extra[own % N, v], sep2 / 4.0)
+        if not contested.any():
+            return None
+        wanting, own = ri[contested], owner[di[contested]]
+        gap = uv[wanting] - uv[own]
+        extra = np.zeros((N, len(self._cameras)))
+        np.maximum.at(extra, (own % N, np.asarray(views)[own // N]), 0.25 * (gap * gap).sum(axis=1))
         return extra
 
     def _update(self, track_dets: np.ndarray, views, projections) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -352,12 +353,16 @@ class MultiDroneTracker:
             q_floor = None
             if self._accel_input:
                 q_floor = self._update_acceleration(prior, rows, got_rc.sum(axis=1) >= 2)
-            self._adapt_process_noise(rows, nis[rows], dof[rows], missed=masks == 0, q_floor=q_floor)
+            if every:
+                self._adapt_process_noise(rows, nis, dof, missed=None, q_floor=q_floor)
+            else:
+                self._adapt_process_noise(rows, nis[rows], dof[rows], missed=masks == 0,
+                                          q_floor=None if q_floor is None else q_floor[rows])
         return nis, dof, masks
 
     def _update_acceleration(self, prior: TrackTable, rows: np.ndarray, stereo: np.ndarray) -> np.ndarray:
-        """Refresh each track's running acceleration estimate; returns (len(rows),) the
-        manoeuvre level it implies for the updated ``rows`` (a floor for ``q_scale``).
+        """Refresh each track's running acceleration estimate; returns (N,) the manoeuvre
+        level it implies for every track (a floor for ``q_scale``).
 
         With the acceleration input ``a_in`` of the prediction, the velocity the update
         settles on changed by ``a_in dt + Δv`` over the frame (``Δv`` the update's velocity
@@ -376,24 +381,23 @@ class MultiDroneTracker:
         m, var = tr.accel_mps2 * lam, tr.accel_var
         fed = rows[stereo]
         if dt > 0 and fed.size:
-            every = fed.size == len(tr)  # the usual frame: no gathers
-            sample = (tr.x[:, 3:] - prior.x[:, 3:]) * (1.0 / dt) + prior.accel_in_mps2  # (N, 3)
-            dP = (prior.P[:, _VEL, _VEL] - tr.P[:, _VEL, _VEL]).sum(axis=1)  # tr(P⁻_vv - P⁺_vv)
-            fed_var = (lam * lam) * var + ((1.0 - lam) / dt) ** 2 * np.maximum(dP, 0.0)
-            if every:
-                m, var = m + (1.0 - lam) * sample, fed_var
+            gain = 1.0 - lam
+            # this frame's acceleration samples, a_in + Δv / dt, and their noise tr(P⁻_vv - P⁺_vv) / dt²
+            sample = (tr.x[:, 3:] - prior.x[:, 3:]) * (gain / dt) + gain * prior.accel_in_mps2
+            dP = np.einsum("nii->n", prior.P[:, 3:, 3:]) - np.einsum("nii->n", tr.P[:, 3:, 3:])
+            fed_var = (lam * lam) * var + (gain / dt) ** 2 * np.maximum(dP, 0.0)
+            if fed.size == len(tr):  # the usual frame: every track fed, no gathers
+                m, var = m + sample, fed_var
             else:
-                m[fed] += (1.0 - lam) * sample[fed]
+                m[fed] += sample[fed]
                 var = var.copy()
                 var[fed] = fed_var[fed]
         a_in, a_var, power = shrunk_acceleration(m, var, with_power=True)
         self._tracks = tr.with_(accel_mps2=m, accel_var=var, accel_in_mps2=a_in, accel_in_var=a_var)
-        level = np.ones(rows.size)
-        if fed.size and dt > 0:
-            level[stereo] = np.sqrt(1.0 + (cfg.accel_level_gain / cfg.accel_std_mps2**2) * power[fed])
-        return level
+        # (a track without a stereo update this frame keeps its level: see _adapt_process_noise)
+        return np.sqrt(1.0 + (cfg.accel_level_gain / cfg.accel_std_mps2**2) * power)
 
-    def _adapt_process_noise(self, rows: np.ndarray, nis: np.ndarray, dof: np.ndarray, *, missed: np.ndarray,
+    def _adapt_process_noise(self, rows: np.ndarray, nis: np.ndarray, dof: np.ndarray, *, missed: np.ndarray | None,
                              q_floor: np.ndarray | None = None) -> None:
         """Adjustable process noise (Bar-Shalom, Li & Kirubarajan 2001, §11.2): a track whose
         normalised innovation is well above its expectation is manoeuvring, so its white
@@ -404,17 +408,24 @@ class MultiDroneTracker:
         cfg = self.config
         hot = nis > cfg.adaptive_nis_factor * dof
         # (only after a stereo hit: a track kept alive by one camera has no range to lose)
-        confirmed_miss = missed & (self._tracks.status != _TENTATIVE) & ((self._tracks.hits & 1) == 1)
+        confirmed_miss = None if missed is None else \
+            missed & (self._tracks.status != _TENTATIVE) & ((self._tracks.hits & 1) == 1)
+        missing = confirmed_miss is not None and bool(confirmed_miss.any())
         raised = q_floor is not None and bool((q_floor > 1.0).any())
-        if not hot.any() and not confirmed_miss.any() and not raised and self._tracks.q_scale.max(initial=1.0) <= 1.0:
+        if not hot.any() and not missing and not raised and self._tracks.q_scale.max(initial=1.0) <= 1.0:
             return  # all calm: nothing to raise or decay
-        q = self._tracks.q_scale.copy()
-        q[rows] = np.where(hot, np.minimum(q[rows] * 1.5, cfg.adaptive_max_scale), np.maximum(q[rows] * 0.95, 1.0))
+        every = rows.size == len(self._tracks)  # (then ``missed`` is None: every track was updated)
+        q = self._tracks.q_scale if every else self._tracks.q_scale[rows]
+        q = np.where(hot, np.minimum(q * 1.5, cfg.adaptive_max_scale), np.maximum(q * 0.95, 1.0))
         if raised:
-            q[rows] = np.minimum(np.maximum(q[rows], q_floor), cfg.adaptive_max_scale)
-        # A confirmed track that found nothing in its gate may have started a manoeuvre the
-        # gate was too tight for: open it fully for the next frame (it decays back if calm).
-        q[confirmed_miss] = cfg.adaptive_max_scale
+            q = np.minimum(np.maximum(q, q_floor), cfg.adaptive_max_scale)
+        if not every:
+            q_rows, q = q, self._tracks.q_scale.copy()
+            q[rows] = q_rows
+        if missing:
+            # A confirmed track that found nothing in its gate may have started a manoeuvre the
+            # gate was too tight for: open it fully for the next frame (it decays back if calm).
+            q[confirmed_miss] = cfg.adaptive_max_scale
         self._tracks = self._tracks.with_(q_scale=q)
 
     def _merge_split_views(self, track_dets: np.ndarray, views, projections) -> "_SplitMerge":
@@ -518,6 +529,8 @@ class MultiDroneTracker:
                 mine = ideal_by_view[held][base[R, held]]
                 theirs = ideal_by_view[other][free]
                 pa, pb = (mine, theirs) if held == a else (theirs, mine)
+                if not (epipolar_distances(F, pa, pb) < self._matcher.epipolar_gate_px).any():
+                    continue  # nothing on the epipolar lines (the usual case: clutter elsewhere)
                 ia, ib, X, cov = self._matcher.pair_up(a, b, F, pa, pb)
                 rows, dets = (R[ia], free[ib]) if held == a else (R[ib], free[ia])
                 for k in range(rows.size):
@@ -680,6 +693,8 @@ class MultiDroneTracker:
         if len(self._dormant) == 0:
             return
         expired = t - self._dormant.last_update_s > self.config.max_coast_secs + self.config.reacquire_secs
+        if not expired.any():
+            return
         for i in np.flatnonzero(expired):
             events.append(TrackEvent(t, frame, int(self._dormant.ids[i]), "deleted", "not re-acquired"))
         self._dormant = self._dormant.select(~expired)

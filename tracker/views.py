@@ -59,6 +59,7 @@ class LeftoverMatcher:
         self.epipolar_sigma_px = pixel_sigma_px * np.sqrt(2.0)  # std of a true pair's symmetric epipolar distance
         self.epipolar_gate2 = gate_sigmas**2  # gate on (distance / epipolar_sigma_px)²
         self._epi_gate_px = gate_sigmas * pixel_sigma_px * np.sqrt(2.0)
+        self.epipolar_gate_px = self._epi_gate_px  # a true pair's symmetric epipolar distance is below this (px)
         # Third views are gated on the Mahalanobis distance of the reprojection (2 dof).
         self._reproj_gate2 = gate_sigmas**2
         self._range = (min_range_m, max_range_m)
