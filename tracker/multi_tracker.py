@@ -80,6 +80,9 @@ class MultiDroneTracker:
             size_range_m=(cfg.min_drone_size_m, cfg.max_drone_size_m),
         )
         self._pair_F = {(a, b): F for a, b, F in self._matcher.pairs}
+        self._no_candidates = self._matcher.match([None] * len(self._cameras))
+        for column in vars(self._no_candidates).values():
+            column.setflags(write=False)  # shared by every frame without candidates
         self._imm = replace(cfg.imm, cv_accel_std_mps2=cfg.accel_std_mps2) if cfg.motion == "imm" else None
         self._adaptive = self._imm is None and cfg.adaptive_max_scale > 1.0
         self._accel_input = self._adaptive and cfg.accel_tau_s > 0
@@ -897,6 +900,8 @@ class MultiDroneTracker:
         removed = np.zeros(len(self._tracks), bool)
         ideal_by_view = {v: ideal for v, _, ideal in views}
         left_px = [None if idx is None else ideal_by_view[v][idx] for v, idx in enumerate(leftovers)]
+        if not self._matcher.may_match(left_px):  # the usual frame: clutter off every epipolar line
+            return self._no_candidates, 0, removed
         sizes = {v: dets.sizes_px for v, dets, _ in views}
         left_sizes = [None if idx is None else np.sqrt(sizes[v][idx, 0] * sizes[v][idx, 1])
                       for v, idx in enumerate(leftovers)]

@@ -138,15 +138,20 @@ def crossed_tracks_log_likelihood(
         return llr, partner
     s2 = sigma_d_px**2
     d_pm = epipolar_distances(F, held_a[probe], held_b) ** 2 / s2  # (P, N): probe's a with m's b
-    d_mp = epipolar_distances(F, held_a, held_b[probe]).T ** 2 / s2  # (P, N): m's a with probe's b
-    p, m = np.nonzero((d_pm < gate2) & (d_mp < gate2))
+    p, m = np.nonzero(d_pm < gate2)
     n = probe[p]
     other = n != m
     p, m, n = p[other], m[other], n[other]
     if n.size == 0:
         return llr, partner
+    # the other exchanged pair, m's a with the probe's b, only where the first one gates
+    d_mp = _epipolar_rowwise(F, held_a[m], held_b[n]) ** 2 / s2
+    both = d_mp < gate2
+    p, m, n, d_mp = p[both], m[both], n[both], d_mp[both]
+    if n.size == 0:
+        return llr, partner
     d_own = _epipolar_rowwise(F, held_a, held_b) ** 2 / s2
-    gain = 0.5 * (d_own[n] + d_own[m] - d_pm[p, m] - d_mp[p, m])
+    gain = 0.5 * (d_own[n] + d_own[m] - d_pm[p, m] - d_mp)
     # An exchange that cannot raise the CUSUM (gain <= its drift) is no evidence of a
     # crossing: skip its admissibility checks (a triangulation each; in a dense swarm most
     # gated pairs are such), and check the second pairing only where the first passed.

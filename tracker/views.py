@@ -104,6 +104,17 @@ class LeftoverMatcher:
         ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(cov), axis=(1, 2))
         return StereoCandidates(X[ok], cov[ok], det[ok])
 
+    def may_match(self, ideal_px: Sequence[np.ndarray | None]) -> bool:
+        """False when :meth:`match` would find nothing: no camera pair has two leftovers
+        within the epipolar gate of each other (checked without triangulating)."""
+        for a, b, F in self.pairs:
+            pa, pb = ideal_px[a], ideal_px[b]
+            if pa is None or pb is None or len(pa) == 0 or len(pb) == 0:
+                continue
+            if (epipolar_distances(F, pa, pb) < self._epi_gate_px).any():
+                return True
+        return False
+
     def _pairs_by_ambiguity(self, ideal_px) -> list:
         """Camera pairs with detections on both sides, least ambiguous first.
 
