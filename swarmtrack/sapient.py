@@ -162,7 +162,8 @@ class SapientEncoder:
     origin : geodetic position of the world origin.
     node_id : this sensor node's UUID (text); a fresh random UUID when omitted.
     prediction_s : how far ahead ``prediction_location`` is (s), with the filter's CV model.
-    accel_std_mps2 : the tracker's process noise, for the predicted location's errors.
+    accel_std_mps2 : the tracker's process noise, for the predicted location's errors of frames without
+        per-track levels (``FrameResult.accel_level_mps2``).
     epoch_utc_ns : UTC time (ns since the Unix epoch) of frame time 0; when omitted it is fixed
         at the first frame so that frame's messages carry the current time.
     rng : source of the random parts of the ULIDs (object and report ids).
@@ -222,8 +223,9 @@ class SapientEncoder:
         rows = np.asarray(rows, dtype=np.int64)
         states, covs = result.states[rows], result.covariances[rows]
         F = cv_transition(self.prediction_s)[:3]
-        Q = cv_process_noise(self.prediction_s, self.accel_std_mps2)
-        pred_var = ((F @ covs) * F).sum(axis=2) + np.diagonal(Q)[:3]  # position diagonal of P = FPF' + Q
+        q_pos = cv_process_noise(self.prediction_s, 1.0)[0, 0]  # Q's position variance per (m/s²)²
+        level = self.accel_std_mps2 if result.accel_level_mps2 is None else result.accel_level_mps2[rows][:, None]
+        pred_var = ((F @ covs) * F).sum(axis=2) + q_pos * level**2  # position diagonal of P = FPF' + Q
         sigma = np.sqrt(np.diagonal(covs, axis1=1, axis2=2))
         ids = result.track_ids[rows]
         return _Columns(

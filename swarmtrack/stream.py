@@ -134,8 +134,9 @@ class MessageBuilder:
         alerts: list[dict] = []
         assessment = None
         if self.assets is not None:
+            levels = self.config.accel_std_mps2 if result.accel_level_mps2 is None else result.accel_level_mps2[rows]
             assessment = threat.assess(result.states[rows], result.covariances[rows], self.assets,
-                                       accel_std_mps2=self.config.accel_std_mps2)
+                                       accel_std_mps2=levels)
             _attach_threat(tracks, assessment)
             alerts, self._inside = threat.zone_alerts(result.track_ids[rows], assessment, previously_inside=self._inside)
         frame = StreamFrame(int(result.frame), float(result.time_s), tracks, alerts, result, rows, quality, assessment)

@@ -185,14 +185,16 @@ def _vector(value: Any, n: int, source: str, field: str) -> np.ndarray:
 # ----------------------------------------------------------------------------- prediction
 
 
-def predicted_position_covariance(covariances: np.ndarray, dt_secs: np.ndarray, accel_std_mps2: float) -> np.ndarray:
+def predicted_position_covariance(covariances: np.ndarray, dt_secs: np.ndarray,
+                                  accel_std_mps2: float | np.ndarray) -> np.ndarray:
     """Position block of ``F(t) P F(t)ᵀ + Q(t)`` for a per-track horizon.
 
     Parameters
     ----------
     covariances : (N, 6, 6) state covariances.
     dt_secs : (N,) prediction time per track (s, ≥ 0).
-    accel_std_mps2 : white-acceleration std of the motion model (m/s²).
+    accel_std_mps2 : white-acceleration std of the motion model (m/s²), one for all tracks
+        or (N,) per track (``FrameResult.accel_level_mps2``).
 
     Returns
     -------
@@ -201,7 +203,8 @@ def predicted_position_covariance(covariances: np.ndarray, dt_secs: np.ndarray, 
     """
     t = np.asarray(dt_secs, dtype=float)[:, None, None]
     Ppp, Ppv, Pvv = covariances[:, :3, :3], covariances[:, :3, 3:], covariances[:, 3:, 3:]
-    q = (accel_std_mps2 ** 2) * t ** 4 / 4.0
+    sigma = np.asarray(accel_std_mps2, dtype=float)
+    q = (sigma[:, None, None] if sigma.ndim else sigma) ** 2 * t ** 4 / 4.0
     return Ppp + t * (Ppv + np.swapaxes(Ppv, 1, 2)) + t * t * Pvv + q * np.eye(3)
 
 
@@ -227,7 +230,7 @@ class ClosestApproach:
 
 
 def closest_approach(states: np.ndarray, covariances: np.ndarray, point_m: np.ndarray, *,
-                     horizon_s: float, accel_std_mps2: float) -> ClosestApproach:
+                     horizon_s: float, accel_std_mps2: float | np.ndarray) -> ClosestApproach:
     """CPA/TCPA of constant-velocity tracks to ``point_m`` (3,), world frame.
 
     With ``r = p − c`` and velocity ``v``, the unclamped ``t* = −(r·v)/|v|²``; the CPA is
@@ -357,7 +360,8 @@ class ThreatAssessment:
     score: np.ndarray
 
 
-def assess(states: np.ndarray, covariances: np.ndarray, assets: Assets, *, accel_std_mps2: float) -> ThreatAssessment:
+def assess(states: np.ndarray, covariances: np.ndarray, assets: Assets, *,
+           accel_std_mps2: float | np.ndarray) -> ThreatAssessment:
     """Threat figures of N tracks (``states`` (N, 6), ``covariances`` (N, 6, 6)) against ``assets``."""
     N, Z, H = states.shape[0], len(assets.zones), assets.horizon_s
     entry = np.full((N, Z), np.inf)

@@ -161,7 +161,19 @@ class MultiDroneTracker:
             nis=nis, nis_dof=nis_dof, camera_masks=masks, assignments=assignments,
             measurements_world=measurements, events=tuple(events),
             mode_probs=tr.mode_probs.copy() if self._imm is not None else None,
+            accel_level_mps2=self._forecast_levels(tr) if self._adaptive else None,
         )
+
+    def _forecast_levels(self, tracks: TrackTable) -> np.ndarray:
+        """(N,) the white-acceleration std (m/s²) the next prediction uses per track (see
+        ``_advance_time``: the calm level while one camera updates the track), plus the
+        uncertainty of its acceleration input."""
+        views = tracks.last_views
+        scale = np.where((views & (views - 1)) == 0, 1.0, tracks.q_scale)
+        sigma2 = (scale * self.config.accel_std_mps2) ** 2
+        if self._accel_input:
+            sigma2 = sigma2 + tracks.accel_in_var
+        return np.sqrt(sigma2)
 
     # ------------------------------------------------------------------ steps
     def _advance_time(self, frame: int, t: float) -> None:

@@ -96,6 +96,10 @@ class FrameResult:
     events : lifecycle events of this frame.
     mode_probs : (M, r) motion-model probabilities with ``motion="imm"`` (columns: CV, CA),
         else None.
+    accel_level_mps2 : (M,) white-acceleration std (m/s²) each track's next prediction will
+        use (the calm level times its current manoeuvre factor): the honest level for
+        forecasting a track ahead (threat assessment, predicted locations); None when the
+        tracker has a single level (fixed process noise, or the IMM).
     """
 
     frame: int
@@ -113,6 +117,7 @@ class FrameResult:
     measurements_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     events: tuple[TrackEvent, ...] = ()
     mode_probs: np.ndarray | None = None
+    accel_level_mps2: np.ndarray | None = None
 
     def reported(self) -> np.ndarray:
         """Boolean mask of the tracks that go into tracks.csv (confirmed or coasting)."""

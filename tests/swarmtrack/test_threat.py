@@ -114,6 +114,18 @@ def test_predicted_covariance_is_the_motion_models():
         np.testing.assert_allclose(got[k], want, rtol=1e-12, atol=1e-12)
 
 
+
+def test_predicted_covariance_takes_a_level_per_track():
+    rng = np.random.default_rng(4)
+    P = _spd(rng, 4)
+    dt = rng.uniform(0, 4, size=4)
+    levels = np.array([0.7, 2.0, 7.0, 0.0])
+    got = threat.predicted_position_covariance(P, dt, levels)
+    for k in range(4):
+        np.testing.assert_allclose(got[k], threat.predicted_position_covariance(P[k:k + 1], dt[k:k + 1], levels[k])[0],
+                                   rtol=1e-12, atol=1e-12)
+
+
 @settings(max_examples=60, deadline=None)
 @given(vec3, speed3, vec3)
 def test_cpa_matches_brute_force_over_the_horizon(p, v, c):

@@ -320,3 +320,22 @@ def test_one_epipolar_coincidence_does_not_move_a_single_view_track():
         rep = r.reported()
         assert rep.sum() == 1
         assert np.linalg.norm(r.states[rep][0, :3] - p[0]) < 0.5
+
+
+def test_forecast_levels_follow_the_manoeuvre_level():
+    # FrameResult.accel_level_mps2 is what a forecast should use: the calm level for a calm
+    # stereo track, the raised one while it manoeuvres, the calm one again when one camera
+    # alone updates it (see test_one_camera_keeps_the_calm_process_noise).
+    rng = np.random.default_rng(8)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5, accel_tau_s=0.0))
+    p = np.array([[1.0, 15.0, 0.5]])
+    for k in range(30):
+        r = tracker.step(_frame(k, k / 30, p, rng))
+    calm = float(r.accel_level_mps2[r.reported()][0])
+    assert calm == pytest.approx(0.7 * float(tracker._tracks.q_scale[0]))
+    tracker._tracks = tracker._tracks.with_(q_scale=np.full(1, 6.0))
+    r = tracker.step(FrameDetections(frame=30, time_s=1.0, views={}))
+    assert float(r.accel_level_mps2[0]) == pytest.approx(6.0 * 0.7)
+    tracker._tracks = tracker._tracks.with_(q_scale=np.full(1, 6.0), last_views=np.full(1, 0b01))
+    r = tracker.step(FrameDetections(frame=31, time_s=31 / 30, views={}))
+    assert float(r.accel_level_mps2[0]) == pytest.approx(0.7)
