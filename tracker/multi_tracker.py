@@ -80,6 +80,7 @@ class MultiDroneTracker:
             size_range_m=(cfg.min_drone_size_m, cfg.max_drone_size_m),
         )
         self._pair_F = {(a, b): F for a, b, F in self._matcher.pairs}
+        self._size_cue = cfg.size_ratio_sigma > 0
         self._no_candidates = self._matcher.match([None] * len(self._cameras))
         for column in vars(self._no_candidates).values():
             column.setflags(write=False)  # shared by every frame without candidates
@@ -875,8 +876,12 @@ class MultiDroneTracker:
                 def admissible_held(n, m):
                     return self._matcher.admissible_pairs(a, b, ideal_a[ha[n]], ideal_b[hb[m]], size_a[ha[n]], size_b[hb[m]])
 
+                def size_cost_held(n, m):
+                    return self._matcher.pair_size_cost(a, b, ideal_a[ha[n]], ideal_b[hb[m]], size_a[ha[n]], size_b[hb[m]])
+
                 llr_x, partner = crossed_tracks_log_likelihood(F, ideal_a[ha], ideal_b[hb], young, sigma_d_px=sig,
-                                                               gate2=g2, admissible=admissible_held)
+                                                               gate2=g2, admissible=admissible_held,
+                                                               size_cost=size_cost_held if self._size_cue else None)
                 crossed = (partner >= 0) & (~found | (llr_x > llr))
                 llr, found = np.where(crossed, llr_x, llr), found | crossed
                 partner = np.where(crossed, partner, -1)

@@ -110,6 +110,7 @@ def crossed_tracks_log_likelihood(
     sigma_d_px: float,
     gate2: float,
     admissible: Admissible,
+    size_cost: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per held pair, ``ℓ`` of exchanging partners with another held pair (two ghosts).
 
@@ -125,6 +126,12 @@ def crossed_tracks_log_likelihood(
     probe : (P,) rows tested against every other row (the young tracks: a crossed pairing is
         made by the new-track matcher, so one of the two ghosts is young); cost P × N.
     admissible : ``f(n (K,), m (K,)) -> (K,) bool`` for the pair (held a of ``n``, held b of ``m``).
+    size_cost : optional ``f(n (K,), m (K,)) -> (K,)``, the box-size cue's χ² cost of that
+        pair (``LeftoverMatcher.pair_size_cost``). Two drones flying along their shared
+        epipolar plane (fly-throughs at different ranges, with a horizontal baseline) give the
+        epipolar residuals no evidence at all, but a crossed pairing of a near and a far drone
+        pairs a big box with a small one, frame after frame: ``ℓ`` then also gets
+        ``(size(n, n) + size(m, m) - size(n, m) - size(m, n)) / 2``.
 
     Returns
     -------
@@ -152,6 +159,9 @@ def crossed_tracks_log_likelihood(
         return llr, partner
     d_own = _epipolar_rowwise(F, held_a, held_b) ** 2 / s2
     gain = 0.5 * (d_own[n] + d_own[m] - d_pm[p, m] - d_mp)
+    if size_cost is not None:  # one batched call: held (n, n), (m, m), then exchanged (n, m), (m, n)
+        own_nn, own_mm, x_nm, x_mn = np.split(size_cost(np.concatenate([n, m, n, m]), np.concatenate([n, m, m, n])), 4)
+        gain = gain + 0.5 * (own_nn + own_mm - x_nm - x_mn)
     # An exchange that cannot raise the CUSUM (gain <= its drift) is no evidence of a
     # crossing: skip its admissibility checks (a triangulation each; in a dense swarm most
     # gated pairs are such), and check the second pairing only where the first passed.

@@ -165,6 +165,15 @@ class LeftoverMatcher:
             ok &= self._plausible_size(X, a, b, sa, sb)
         return ok
 
+    def pair_size_cost(self, a: int, b: int, pa: np.ndarray, pb: np.ndarray, sa: np.ndarray, sb: np.ndarray) -> np.ndarray:
+        """(K,) the size cue's cost (normalised squared log-ratio mismatch, ~χ²(1) for one drone)
+        of the pairs ``(pa[k], pb[k])`` (ideal px of views a, b) with box sizes ``sa``, ``sb``
+        ((K,) px, 0 = unknown), at their DLT points."""
+        if pa.shape[0] == 0:
+            return np.zeros(0)
+        X = triangulate(self._projections[[a, b]], np.stack([pa, pb], axis=1), refine_iters=0)
+        return self._size_cost(X, a, b, sa, sb)
+
     def _pair_candidates(self, a, b, F, pa, pb, sa=None, sb=None, others=None):
         dist = epipolar_distances(F, pa, pb)
         ra, rb = np.nonzero(dist < self._epi_gate_px)

@@ -81,6 +81,36 @@ def test_two_crossed_tracks_exchange_partners_and_true_ones_do_not():
     assert partner.tolist() == [-1, -1, -1] and np.all(llr == 0)  # no exchange lowers true pairs' residuals
 
 
+def test_box_sizes_expose_two_crossed_drones_on_their_shared_epipolar_plane():
+    # A near and a far drone exactly on one epipolar plane: a crossed pairing has the same
+    # epipolar residuals as the true one, so the epipolar test alone gives no evidence. The
+    # crossing pairs a big box with a small one, which the size cue sees.
+    near, far = np.array([-1.0, 10.0, 0.0]), np.array([2.0, 40.0, 0.0])
+    held_a = _px(LEFT, [near, far])
+    crossed_b = _px(RIGHT, [far, near])
+    size = {0: 0.35 * 960.0 / near[1], 1: 0.35 * 960.0 / far[1]}  # box px of a 0.35 m drone
+    size_a, size_b = np.array([size[0], size[1]]), np.array([size[1], size[0]])
+    from tracker.views import LeftoverMatcher
+    matcher = LeftoverMatcher(RIG.cameras, pixel_sigma_px=0.5, gate_sigmas=4.0, min_range_m=0.3, max_range_m=1000.0,
+                              size_ratio_sigma=0.3)
+
+    def size_cost(n, m):
+        return matcher.pair_size_cost(0, 1, held_a[n], crossed_b[m], size_a[n], size_b[m])
+
+    kw = dict(sigma_d_px=SIGMA_D, gate2=GATE2, admissible=_always)
+    llr, partner = crossed_tracks_log_likelihood(F, held_a, crossed_b, np.array([0]), **kw)
+    assert partner.tolist() == [-1, -1]  # epipolar residuals alone: no evidence
+    llr, partner = crossed_tracks_log_likelihood(F, held_a, crossed_b, np.array([0]), size_cost=size_cost, **kw)
+    assert partner.tolist() == [1, 0] and llr[0] > 5 * SWAP_DRIFT
+    true_b, true_size_b = _px(RIGHT, [near, far]), size_a
+
+    def true_size_cost(n, m):
+        return matcher.pair_size_cost(0, 1, held_a[n], true_b[m], size_a[n], true_size_b[m])
+
+    llr, partner = crossed_tracks_log_likelihood(F, held_a, true_b, np.array([0, 1]), size_cost=true_size_cost, **kw)
+    assert partner.tolist() == [-1, -1] and np.all(llr == 0)
+
+
 def test_cusum_accumulates_and_drifts_back_to_zero():
     s = np.zeros(2)
     for _ in range(5):
