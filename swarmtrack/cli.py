@@ -194,7 +194,7 @@ def _add_tracker_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--motion", choices=("cv", "imm"), help="motion model: cv = constant velocity (default), "
                    "imm = interacting constant velocity + constant acceleration (manoeuvring drones)")
     g.add_argument("--accel-std", type=float, help="constant-velocity process noise: white acceleration std, m/s² "
-                   "when calm (default 0.7 with cv, adapting up to 10x on manoeuvres; 1 with imm)")
+                   "when calm (default 0.6 with cv, adapting up to 10x on manoeuvres; 1 with imm)")
     g.add_argument("--adaptive-max", type=float, help="cv: largest factor the adaptive acceleration level may reach "
                    "(default 10; 1 = fixed process noise, and no acceleration estimate)")
     g.add_argument("--accel-tau", type=float, help="cv: time constant, s, of each track's running acceleration "

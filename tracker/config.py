@@ -24,7 +24,7 @@ class TrackerConfig:
     ----------
     pixel_sigma_px : std of a detection centre per image axis (px).
     accel_std_mps2 : white-noise acceleration std per axis of the constant-velocity model
-        when calm (m/s², default 0.7 with CV, 1.0 with the IMM); manoeuvres are taken by the adaptive level and the
+        when calm (m/s², default 0.6 with CV, 1.0 with the IMM); manoeuvres are taken by the adaptive level and the
         acceleration estimate below (CV) or by the IMM's constant-acceleration model.
     gate_prob : probability mass inside the association gates (chi-square quantile).
     init_speed_std_mps : prior std of each velocity component of a new track (m/s).
@@ -97,7 +97,7 @@ class TrackerConfig:
         if self.motion not in ("cv", "imm"):
             raise InputError(f"tracker config motion: must be 'cv' or 'imm', got {self.motion!r}")
         if self.accel_std_mps2 is None:
-            object.__setattr__(self, "accel_std_mps2", 0.7 if self.motion == "cv" else 1.0)
+            object.__setattr__(self, "accel_std_mps2", 0.6 if self.motion == "cv" else 1.0)
         if not isinstance(self.imm, ImmConfig):
             raise InputError(f"tracker config imm: must be an ImmConfig, got {type(self.imm).__name__}")
         for f in fields(self):

@@ -49,6 +49,8 @@ _TENTATIVE, _CONFIRMED, _COASTING = int(TrackStatus.TENTATIVE), int(TrackStatus.
 _GHOST_STREAK_FRAMES = 3  # frames short of a view before a two-view track's detections are pooled
 _MANOEUVRE_MPS2 = 19.6  # 2 g: the acceleration a drone may show beyond its motion model
 _SPLIT_STREAK_FRAMES = 2  # frames with one view before a track may be merged with another
+_RESTORE_STREAK_FRAMES = 2  # one-view frames before a confirmed track's lost view is sought
+_RESTORE_MANOEUVRE = 0.5  # ... and only while its manoeuvre level is above this share of its top level
 _RESTORE_MAX_GAP_SECS = 0.2  # a lost view's candidate must repeat within this time (tracker._restore_stereo)
 _VEL = np.array([3, 4, 5])  # velocity entries of the state
 _XYZXYZ = np.array([0, 1, 2, 0, 1, 2])  # an acceleration's axis for each state entry
@@ -522,14 +524,15 @@ class MultiDroneTracker:
             return
         base = merge.assigned_dets if merge.assigned_dets is not None else merge.update_dets
         got = base >= 0
-        lone = (tr.single_streak >= _SPLIT_STREAK_FRAMES) & (got.sum(axis=1) == 1) & (tr.status != _TENTATIVE) \
-            & ~merge.delete
+        lone = (tr.single_streak >= _RESTORE_STREAK_FRAMES) & (got.sum(axis=1) == 1) & (tr.status != _TENTATIVE) \
+            & ~merge.delete & (tr.q_scale > _RESTORE_MANOEUVRE * self.config.adaptive_max_scale)
         if merge.rows:
             lone[np.asarray(merge.rows)] = False
         seen, self._restore_seen = self._restore_seen, {}
         if not lone.any():
             return
         ideal_by_view = {v: ideal for v, _, ideal in views}
+        size_by_view = {v: _box_size(dets.sizes_px) for v, dets, _ in views}
         base = base.copy()
         restored: list[int] = []
         for a, b, F in self._matcher.pairs:
@@ -547,7 +550,11 @@ class MultiDroneTracker:
                 pa, pb = (mine, theirs) if held == a else (theirs, mine)
                 if not (epipolar_distances(F, pa, pb) < self._matcher.epipolar_gate_px).any():
                     continue  # nothing on the epipolar lines (the usual case: clutter elsewhere)
-                ia, ib, X, cov = self._matcher.pair_up(a, b, F, pa, pb)
+                # Box sizes must agree too: another drone on the same epipolar line repeats as
+                # well as the lost view does, but at another range its boxes are another size.
+                s_mine, s_theirs = size_by_view[held][base[R, held]], size_by_view[other][free]
+                sa, sb = (s_mine, s_theirs) if held == a else (s_theirs, s_mine)
+                ia, ib, X, cov = self._matcher.pair_up(a, b, F, pa, pb, sa, sb)
                 rows, dets = (R[ia], free[ib]) if held == a else (R[ib], free[ia])
                 for k in range(rows.size):
                     r, track_id = int(rows[k]), int(tr.ids[rows[k]])

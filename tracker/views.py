@@ -139,12 +139,14 @@ class LeftoverMatcher:
         ma, mb, _ = self._pair_candidates(a, b, F, pa, pb, sa, sb, others)
         return np.stack([ma, mb], axis=1)
 
-    def pair_up(self, a: int, b: int, F: np.ndarray, pa: np.ndarray, pb: np.ndarray):
-        """Match ideal pixels ``pa`` of view a to ``pb`` of view b one-to-one.
+    def pair_up(self, a: int, b: int, F: np.ndarray, pa: np.ndarray, pb: np.ndarray, sa: np.ndarray | None = None,
+                sb: np.ndarray | None = None):
+        """Match ideal pixels ``pa`` of view a to ``pb`` of view b one-to-one; with box sizes
+        ``sa``, ``sb`` (px, 0 = unknown) the size cue gates and costs the pairs too.
 
         Returns (ia, ib, positions (K, 3), covariances (K, 3, 3)) of the admissible matches.
         """
-        ma, mb, X = self._pair_candidates(a, b, F, pa, pb)
+        ma, mb, X = self._pair_candidates(a, b, F, pa, pb, sa, sb)
         if ma.size == 0:
             return ma, mb, np.zeros((0, 3)), np.zeros((0, 3, 3))
         X = triangulate(self._projections[[a, b]], np.stack([pa[ma], pb[mb]], axis=1), refine_iters=3)

@@ -266,28 +266,33 @@ def test_one_camera_keeps_the_calm_process_noise():
         tracker.step(FrameDetections(frame=31, time_s=31 / 30, views={}))  # predict only
         return np.linalg.eigvalsh(tracker._tracks.P[0, 3:, 3:] - P0[3:, 3:])
 
-    base = (0.7 / 30) ** 2  # velocity variance one calm step adds (accel_std 0.7 m/s²)
+    calm = TrackerConfig().accel_std_mps2
+    base = (calm / 30) ** 2  # velocity variance one calm step adds
     assert np.all(growth(("left",)) < 1.5 * base)
     assert np.all(growth(("left", "right")) > 20 * base)
 
 
 def _los_jump_flight(jump_m: float):
-    """A drone at 12 m whose left detection is hidden for frames 30-39 while it moves ``jump_m``
-    along the right camera's line of sight (unseen by the one camera left)."""
+    """A drone at 12 m whose left detection is hidden for frames 30-39 while it manoeuvres: a
+    2 g swerve sideways (which the one camera left sees) and ``jump_m`` along that camera's
+    line of sight (which it cannot see)."""
     right = RIG.camera("right").center_world
     p_start = np.array([0.5, 12.0, 0.2])
     los = (p_start - right) / np.linalg.norm(p_start - right)
+    side = np.cross(los, [0.0, 0.0, 1.0])
     frames = []
     for k in range(60):
-        p = p_start + los * jump_m * np.clip((k - 30) / 10.0, 0.0, 1.0)
+        u = np.clip((k - 30) / 10.0, 0.0, 1.0)
+        p = p_start + los * jump_m * u + side * 1.0 * u * u
         frames.append((k, k / 30, p[None], {"left": np.array([30 <= k < 40])}))
     return frames
 
 
 def test_a_track_that_lost_its_second_view_gets_it_back():
-    # While only the right camera updates the track, the drone moves 3 m in range: when the
-    # left detection returns it is far outside the track's left gate. The repeated epipolar
-    # match of the free left detection with the track's right one restores it, same ID.
+    # While only the right camera updates the track, the drone swerves and moves 3 m in range:
+    # when the left detection returns it is far outside the track's left gate. The track's
+    # raised manoeuvre level says its range may have drifted, and the repeated epipolar match
+    # of the free left detection with its right one restores the view, same ID.
     rng = np.random.default_rng(3)
     tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
     results, truth = [], []
@@ -331,11 +336,31 @@ def test_forecast_levels_follow_the_manoeuvre_level():
     p = np.array([[1.0, 15.0, 0.5]])
     for k in range(30):
         r = tracker.step(_frame(k, k / 30, p, rng))
-    calm = float(r.accel_level_mps2[r.reported()][0])
-    assert calm == pytest.approx(0.7 * float(tracker._tracks.q_scale[0]))
+    level = float(r.accel_level_mps2[r.reported()][0])
+    calm = TrackerConfig().accel_std_mps2
+    assert level == pytest.approx(calm * float(tracker._tracks.q_scale[0]))
     tracker._tracks = tracker._tracks.with_(q_scale=np.full(1, 6.0))
     r = tracker.step(FrameDetections(frame=30, time_s=1.0, views={}))
-    assert float(r.accel_level_mps2[0]) == pytest.approx(6.0 * 0.7)
+    assert float(r.accel_level_mps2[0]) == pytest.approx(6.0 * calm)
     tracker._tracks = tracker._tracks.with_(q_scale=np.full(1, 6.0), last_views=np.full(1, 0b01))
     r = tracker.step(FrameDetections(frame=31, time_s=31 / 30, views={}))
-    assert float(r.accel_level_mps2[0]) == pytest.approx(0.7)
+    assert float(r.accel_level_mps2[0]) == pytest.approx(calm)
+
+
+def test_a_calm_track_keeps_its_range_against_a_steady_object_on_its_epipolar_line():
+    # Lost views are sought only for a track whose manoeuvre level shows it may have drifted
+    # in range: a calm drone whose left view is missing keeps its range even when something
+    # else sits on its epipolar line frame after frame (another object, an untracked drone).
+    rng = np.random.default_rng(6)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
+    p = np.array([[0.5, 12.0, 0.2]])
+    for k in range(30):
+        tracker.step(_frame(k, k / 30, p, rng))
+    right_ray = p[0] - RIG.camera("right").center_world
+    other = RIG.camera("left").project((RIG.camera("right").center_world + right_ray * 1.3)[None])  # ~4 m on
+    for k in range(30, 90):
+        f = _frame(k, k / 30, p, rng, hide={"left": np.array([True])})
+        f.views["left"] = CameraDetections(other + rng.normal(0.0, 0.5, (1, 2)), np.full((1, 2), 8.0), np.ones(1))
+        r = tracker.step(f)
+        rep = r.reported()
+        assert np.linalg.norm(r.states[rep][0, :3] - p[0]) < 0.5
