@@ -307,26 +307,6 @@ def test_a_track_that_lost_its_second_view_gets_it_back():
         assert np.linalg.norm(r.states[rep][0, :3] - p) < 0.3
 
 
-def test_one_epipolar_coincidence_does_not_move_a_single_view_track():
-    # The drone's left view is hidden for 2 s; one frame has a clutter detection on the right
-    # detection's epipolar line at a wrong range. A single fit is no evidence: nothing changes.
-    rng = np.random.default_rng(4)
-    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
-    p = np.array([[0.5, 12.0, 0.2]])
-    for k in range(30):
-        tracker.step(_frame(k, k / 30, p, rng))
-    right_ray = p[0] - RIG.camera("right").center_world
-    ghost = RIG.camera("left").project((RIG.camera("right").center_world + right_ray * 1.5)[None])  # 6 m on
-    for k in range(30, 90):
-        f = _frame(k, k / 30, p, rng, hide={"left": np.array([True])})
-        if k == 40:
-            f.views["left"] = CameraDetections(ghost, np.full((1, 2), 8.0), np.ones(1))
-        r = tracker.step(f)
-        rep = r.reported()
-        assert rep.sum() == 1
-        assert np.linalg.norm(r.states[rep][0, :3] - p[0]) < 0.5
-
-
 def test_forecast_levels_follow_the_manoeuvre_level():
     # FrameResult.accel_level_mps2 is what a forecast should use: the calm level for a calm
     # stereo track, the raised one while it manoeuvres, the calm one again when one camera
@@ -347,11 +327,13 @@ def test_forecast_levels_follow_the_manoeuvre_level():
     assert float(r.accel_level_mps2[0]) == pytest.approx(calm)
 
 
-def test_a_calm_track_keeps_its_range_against_a_steady_object_on_its_epipolar_line():
-    # Lost views are sought only for a track whose manoeuvre level shows it may have drifted
-    # in range: a calm drone whose left view is missing keeps its range even when something
-    # else sits on its epipolar line frame after frame (another object, an untracked drone).
-    rng = np.random.default_rng(6)
+@pytest.mark.parametrize("steady", [False, True])
+def test_something_on_the_epipolar_line_does_not_move_a_calm_single_view_track(steady: bool):
+    # The drone's left view is hidden for 2 s while something else sits on the right
+    # detection's epipolar line at another range: for one frame (clutter; one fit is no
+    # evidence) or frame after frame (another object, an untracked drone; a lost view is
+    # sought only for a track whose manoeuvre level shows it may have drifted in range).
+    rng = np.random.default_rng(6 if steady else 4)
     tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
     p = np.array([[0.5, 12.0, 0.2]])
     for k in range(30):
@@ -360,7 +342,9 @@ def test_a_calm_track_keeps_its_range_against_a_steady_object_on_its_epipolar_li
     other = RIG.camera("left").project((RIG.camera("right").center_world + right_ray * 1.3)[None])  # ~4 m on
     for k in range(30, 90):
         f = _frame(k, k / 30, p, rng, hide={"left": np.array([True])})
-        f.views["left"] = CameraDetections(other + rng.normal(0.0, 0.5, (1, 2)), np.full((1, 2), 8.0), np.ones(1))
+        if steady or k == 40:
+            f.views["left"] = CameraDetections(other + rng.normal(0.0, 0.5, (1, 2)), np.full((1, 2), 8.0), np.ones(1))
         r = tracker.step(f)
         rep = r.reported()
+        assert rep.sum() == 1
         assert np.linalg.norm(r.states[rep][0, :3] - p[0]) < 0.5
