@@ -135,8 +135,7 @@ def iterated_update(
     (x, P, nis): posterior; NIS of the first linearisation (at the prediction), the
     quantity chi-square gates and consistency checks use.
     """
-    N, n = x.shape
-    rows = np.arange(N)
+    rows = np.arange(x.shape[0])
     h0, J0 = first if first is not None else measure(x[:, :3], rows)
     if valid is not None:
         J0 = np.where(valid[..., None], J0, 0.0)

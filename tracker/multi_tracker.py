@@ -317,7 +317,7 @@ class MultiDroneTracker:
         pixels of every camera that assigned anything this frame, and the cameras a track
         did not get a detection from are masked out (zero Jacobian rows, zero innovation).
         """
-        N, V = track_dets.shape
+        N = track_dets.shape[0]
         nis = np.full(N, np.nan)
         dof = np.zeros(N, np.int64)
         got = track_dets >= 0
@@ -503,7 +503,7 @@ class MultiDroneTracker:
             merge.update_dets = update_dets
         return merge
 
-    def _restore_stereo(self, merge: "_SplitMerge", views, projections, t: float) -> None:
+    def _restore_stereo(self, merge: _SplitMerge, views, projections, t: float) -> None:
         """Give back its second view to a confirmed track that lost it while the drone stayed in sight.
 
         A manoeuvre the gate was too tight for can leave a drone's detection in camera ``b``

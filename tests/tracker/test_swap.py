@@ -97,7 +97,7 @@ def test_box_sizes_expose_two_crossed_drones_on_their_shared_epipolar_plane():
     def size_cost(n, m):
         return matcher.pair_size_cost(0, 1, held_a[n], crossed_b[m], size_a[n], size_b[m])
 
-    kw = dict(sigma_d_px=SIGMA_D, gate2=GATE2, admissible=_always)
+    kw = {"sigma_d_px": SIGMA_D, "gate2": GATE2, "admissible": _always}
     llr, partner = crossed_tracks_log_likelihood(F, held_a, crossed_b, np.array([0]), **kw)
     assert partner.tolist() == [-1, -1]  # epipolar residuals alone: no evidence
     llr, partner = crossed_tracks_log_likelihood(F, held_a, crossed_b, np.array([0]), size_cost=size_cost, **kw)
