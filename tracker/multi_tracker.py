@@ -52,7 +52,6 @@ _SPLIT_STREAK_FRAMES = 2  # frames with one view before a track may be merged wi
 _RESTORE_STREAK_FRAMES = 2  # one-view frames before a confirmed track's lost view is sought
 _RESTORE_MANOEUVRE = 0.5  # ... and only while its manoeuvre level is above this share of its top level
 _RESTORE_MAX_GAP_SECS = 0.2  # a lost view's candidate must repeat within this time (tracker._restore_stereo)
-_VEL = np.array([3, 4, 5])  # velocity entries of the state
 _XYZXYZ = np.array([0, 1, 2, 0, 1, 2])  # an acceleration's axis for each state entry
 _SWAP_YOUNG_FRAMES = 15  # tracks this young are probed for a crossed partner (tracker.swap)
 
@@ -171,9 +170,7 @@ class MultiDroneTracker:
         """(N,) the white-acceleration std (m/s²) the next prediction uses per track (see
         ``_advance_time``: the calm level while one camera updates the track), plus the
         uncertainty of its acceleration input."""
-        views = tracks.last_views
-        scale = np.where((views & (views - 1)) == 0, 1.0, tracks.q_scale)
-        sigma2 = (scale * self.config.accel_std_mps2) ** 2
+        sigma2 = (_prediction_scale(tracks) * self.config.accel_std_mps2) ** 2
         if self._accel_input:
             sigma2 = sigma2 + tracks.accel_in_var
         return np.sqrt(sigma2)
@@ -193,10 +190,7 @@ class MultiDroneTracker:
                 tr = self._tracks
                 F, Q = _cv_models(dt, self.config.accel_std_mps2)
                 if self._adaptive and tr.q_scale.max() > 1.0:  # per-track manoeuvre level
-                    # ... but the calm level while a single camera updates the track: one view
-                    # does not observe range, and a raised level would let it run away.
-                    views = tr.last_views
-                    Q = Q * np.where((views & (views - 1)) == 0, 1.0, tr.q_scale**2)[:, None, None]
+                    Q = Q * (_prediction_scale(tr) ** 2)[:, None, None]
                 if self._accel_input:  # the acceleration estimate as a known input, its error as noise
                     gain, spread = acceleration_input(dt)
                     x, P = kalman.predict(tr.x, tr.P, F, Q + tr.accel_in_var[:, None, None] * spread)
@@ -1159,6 +1153,14 @@ def _set_rows(a: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray
 def _box_size(sizes_px: np.ndarray) -> np.ndarray:
     """(n,) box size ``sqrt(w h)`` (px) of (n, 2) box sizes, the stereo size cue's measure."""
     return np.sqrt(sizes_px[:, 0] * sizes_px[:, 1])
+
+
+def _prediction_scale(tracks: TrackTable) -> np.ndarray:
+    """(N,) factor on the calm acceleration level each track predicts with: its manoeuvre
+    level, but 1 while a single camera (or none) updates it, since one view does not observe
+    range and a raised level would let it run away."""
+    views = tracks.last_views
+    return np.where((views & (views - 1)) == 0, 1.0, tracks.q_scale)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
