@@ -111,6 +111,7 @@ def crossed_tracks_log_likelihood(
     gate2: float,
     admissible: Admissible,
     size_cost: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    own_size_cost: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per held pair, ``ℓ`` of exchanging partners with another held pair (two ghosts).
 
@@ -132,6 +133,9 @@ def crossed_tracks_log_likelihood(
         epipolar residuals no evidence at all, but a crossed pairing of a near and a far drone
         pairs a big box with a small one, frame after frame: ``ℓ`` then also gets
         ``(size(n, n) + size(m, m) - size(n, m) - size(m, n)) / 2``.
+    own_size_cost : (N,) ``size(n, n)`` of every held pair (at the track's own position), needed
+        with ``size_cost``; the exchanged pairs are costed only where the held pairs' costs could
+        lift ``ℓ`` above the drift (the exchanged costs only lower it).
 
     Returns
     -------
@@ -159,9 +163,13 @@ def crossed_tracks_log_likelihood(
         return llr, partner
     d_own = _epipolar_rowwise(F, held_a, held_b) ** 2 / s2
     gain = 0.5 * (d_own[n] + d_own[m] - d_pm[p, m] - d_mp)
-    if size_cost is not None:  # one batched call: held (n, n), (m, m), then exchanged (n, m), (m, n)
-        own_nn, own_mm, x_nm, x_mn = np.split(size_cost(np.concatenate([n, m, n, m]), np.concatenate([n, m, m, n])), 4)
-        gain = gain + 0.5 * (own_nn + own_mm - x_nm - x_mn)
+    if size_cost is not None:
+        gain = gain + 0.5 * (own_size_cost[n] + own_size_cost[m])  # the most the size cue can add
+        maybe = gain > SWAP_DRIFT
+        p, m, n, gain = p[maybe], m[maybe], n[maybe], gain[maybe]
+        if n.size:  # one batched call for both exchanged pairs, (n, m) and (m, n)
+            x_nm, x_mn = np.split(size_cost(np.concatenate([n, m]), np.concatenate([m, n])), 2)
+            gain = gain - 0.5 * (x_nm + x_mn)
     # An exchange that cannot raise the CUSUM (gain <= its drift) is no evidence of a
     # crossing: skip its admissibility checks (a triangulation each; in a dense swarm most
     # gated pairs are such), and check the second pairing only where the first passed.

@@ -176,6 +176,10 @@ class LeftoverMatcher:
         X = triangulate(self._projections[[a, b]], np.stack([pa, pb], axis=1), refine_iters=0)
         return self._size_cost(X, a, b, sa, sb)
 
+    def size_cost_at(self, X: np.ndarray, a: int, b: int, sa: np.ndarray, sb: np.ndarray) -> np.ndarray:
+        """(K,) the size cue's cost of boxes ``sa``, ``sb`` (px) seen in views a, b of points ``X`` (K, 3)."""
+        return self._size_cost(X, a, b, sa, sb)
+
     def _pair_candidates(self, a, b, F, pa, pb, sa=None, sb=None, others=None):
         dist = epipolar_distances(F, pa, pb)
         ra, rb = np.nonzero(dist < self._epi_gate_px)
