@@ -880,15 +880,16 @@ class MultiDroneTracker:
                 def size_cost_held(n, m):
                     return self._matcher.pair_size_cost(a, b, ideal_a[ha[n]], ideal_b[hb[m]], size_a[ha[n]], size_b[hb[m]])
 
-                own = None
-                if self._size_cue:  # the held pairs' size costs at their tracks' own positions
-                    post = np.zeros(N, np.int64)
-                    post[alive] = np.arange(alive.size)
-                    own = self._matcher.size_cost_at(self._tracks.x[post[rows], :3], a, b, size_a[ha], size_b[hb])
+                post = np.zeros(N, np.int64)
+                post[alive] = np.arange(alive.size)
+
+                def own_size_cost(n):  # the held pairs' size costs at their tracks' own positions
+                    return self._matcher.size_cost_at(self._tracks.x[post[rows[n]], :3], a, b, size_a[ha[n]],
+                                                      size_b[hb[n]])
                 llr_x, partner = crossed_tracks_log_likelihood(F, ideal_a[ha], ideal_b[hb], young, sigma_d_px=sig,
                                                                gate2=g2, admissible=admissible_held,
                                                                size_cost=size_cost_held if self._size_cue else None,
-                                                               own_size_cost=own)
+                                                               own_size_cost=own_size_cost)
                 crossed = (partner >= 0) & (~found | (llr_x > llr))
                 llr, found = np.where(crossed, llr_x, llr), found | crossed
                 partner = np.where(crossed, partner, -1)

@@ -111,7 +111,7 @@ def crossed_tracks_log_likelihood(
     gate2: float,
     admissible: Admissible,
     size_cost: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-    own_size_cost: np.ndarray | None = None,
+    own_size_cost: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per held pair, ``ℓ`` of exchanging partners with another held pair (two ghosts).
 
@@ -133,9 +133,9 @@ def crossed_tracks_log_likelihood(
         epipolar residuals no evidence at all, but a crossed pairing of a near and a far drone
         pairs a big box with a small one, frame after frame: ``ℓ`` then also gets
         ``(size(n, n) + size(m, m) - size(n, m) - size(m, n)) / 2``.
-    own_size_cost : (N,) ``size(n, n)`` of every held pair (at the track's own position), needed
-        with ``size_cost``; the exchanged pairs are costed only where the held pairs' costs could
-        lift ``ℓ`` above the drift (the exchanged costs only lower it).
+    own_size_cost : ``f(n (K,)) -> (K,)``, ``size(n, n)`` of held pairs (at their tracks' own
+        positions), needed with ``size_cost``; the exchanged pairs are costed only where the
+        held pairs' costs could lift ``ℓ`` above the drift (the exchanged costs only lower it).
 
     Returns
     -------
@@ -161,10 +161,11 @@ def crossed_tracks_log_likelihood(
     p, m, n, d_mp = p[both], m[both], n[both], d_mp[both]
     if n.size == 0:
         return llr, partner
-    d_own = _epipolar_rowwise(F, held_a, held_b) ** 2 / s2
-    gain = 0.5 * (d_own[n] + d_own[m] - d_pm[p, m] - d_mp)
+    d_own_n, d_own_m = np.split(_epipolar_rowwise(F, held_a[np.r_[n, m]], held_b[np.r_[n, m]]) ** 2 / s2, 2)
+    gain = 0.5 * (d_own_n + d_own_m - d_pm[p, m] - d_mp)
     if size_cost is not None:
-        gain = gain + 0.5 * (own_size_cost[n] + own_size_cost[m])  # the most the size cue can add
+        own_n, own_m = np.split(own_size_cost(np.r_[n, m]), 2)
+        gain = gain + 0.5 * (own_n + own_m)  # the most the size cue can add
         maybe = gain > SWAP_DRIFT
         p, m, n, gain = p[maybe], m[maybe], n[maybe], gain[maybe]
         if n.size:  # one batched call for both exchanged pairs, (n, m) and (m, n)

@@ -100,9 +100,8 @@ def test_box_sizes_expose_two_crossed_drones_on_their_shared_epipolar_plane():
     kw = {"sigma_d_px": SIGMA_D, "gate2": GATE2, "admissible": _always}
     llr, partner = crossed_tracks_log_likelihood(F, held_a, crossed_b, np.array([0]), **kw)
     assert partner.tolist() == [-1, -1]  # epipolar residuals alone: no evidence
-    own = size_cost(np.arange(2), np.arange(2))
     llr, partner = crossed_tracks_log_likelihood(F, held_a, crossed_b, np.array([0]), size_cost=size_cost,
-                                                 own_size_cost=own, **kw)
+                                                 own_size_cost=lambda n: size_cost(n, n), **kw)
     assert partner.tolist() == [1, 0] and llr[0] > 5 * SWAP_DRIFT
     true_b, true_size_b = _px(RIGHT, [near, far]), size_a
 
@@ -110,7 +109,7 @@ def test_box_sizes_expose_two_crossed_drones_on_their_shared_epipolar_plane():
         return matcher.pair_size_cost(0, 1, held_a[n], true_b[m], size_a[n], true_size_b[m])
 
     llr, partner = crossed_tracks_log_likelihood(F, held_a, true_b, np.array([0, 1]), size_cost=true_size_cost,
-                                                 own_size_cost=true_size_cost(np.arange(2), np.arange(2)), **kw)
+                                                 own_size_cost=lambda n: true_size_cost(n, n), **kw)
     assert partner.tolist() == [-1, -1] and np.all(llr == 0)
 
 
