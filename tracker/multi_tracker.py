@@ -513,16 +513,17 @@ class MultiDroneTracker:
         split-view merge's restart), keeping its ID and velocity.
         """
         tr = self._tracks
-        if len(tr) == 0:
-            self._restore_seen.clear()
+        seen, self._restore_seen = self._restore_seen, {}
+        # the rarest condition first: most frames end here
+        lone = (tr.q_scale > _RESTORE_MANOEUVRE * self.config.adaptive_max_scale) \
+            & (tr.single_streak >= _RESTORE_STREAK_FRAMES)
+        if not lone.any():
             return
         base = merge.assigned_dets if merge.assigned_dets is not None else merge.update_dets
         got = base >= 0
-        lone = (tr.single_streak >= _RESTORE_STREAK_FRAMES) & (got.sum(axis=1) == 1) & (tr.status != _TENTATIVE) \
-            & ~merge.delete & (tr.q_scale > _RESTORE_MANOEUVRE * self.config.adaptive_max_scale)
+        lone &= (got.sum(axis=1) == 1) & (tr.status != _TENTATIVE) & ~merge.delete
         if merge.rows:
             lone[np.asarray(merge.rows)] = False
-        seen, self._restore_seen = self._restore_seen, {}
         if not lone.any():
             return
         ideal_by_view = {v: ideal for v, _, ideal in views}
