@@ -396,7 +396,7 @@ class MultiDroneTracker:
             gain = 1.0 - lam
             # this frame's acceleration samples, a_in + Δv / dt, and their noise tr(P⁻_vv - P⁺_vv) / dt²
             sample = (tr.x[:, 3:] - prior.x[:, 3:]) * (gain / dt) + gain * prior.accel_in_mps2
-            dP = np.einsum("nii->n", prior.P[:, 3:, 3:]) - np.einsum("nii->n", tr.P[:, 3:, 3:])
+            dP = np.einsum("nii->n", prior.P[:, 3:, 3:] - tr.P[:, 3:, 3:])
             fed_var = (lam * lam) * var + (gain / dt) ** 2 * np.maximum(dP, 0.0)
             if fed.size == len(tr):  # the usual frame: every track fed, no gathers
                 m, var = m + sample, fed_var
