@@ -113,6 +113,7 @@ def iterated_update(
     first: tuple[np.ndarray, np.ndarray] | None = None,
     iterations: int = 2,
     relin_tol: float = 5.0,
+    isotropic_noise: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Iterated extended Kalman update (Bell & Cathey 1993) for a measurement of position.
 
@@ -129,6 +130,9 @@ def iterated_update(
     first : optional precomputed ``measure`` at the prediction (saves one evaluation).
     iterations : linearisations (1 = plain EKF). Rows whose step changes the predicted
         measurement by less than ``relin_tol`` are not relinearised again.
+    isotropic_noise : the caller's ``R`` is ``σ² I``. Then the step's change of the predicted
+        measurement, ``H K y = H P H' S⁻¹ y``, is a contraction of the innovation ``y``, and
+        rows with ``|y| <= relin_tol`` are known not to need relinearising without testing.
 
     Returns
     -------
@@ -139,8 +143,16 @@ def iterated_update(
     h0, J0 = first if first is not None else measure(x[:, :3], rows)
     if valid is not None:
         J0 = np.where(valid[..., None], J0, 0.0)
-    x_post, P_post, nis = position_update(x, P, _masked(z - h0, valid), J0, R)
-    redo = _relinearise_needed(x[:, :3], x_post[:, :3], J0, relin_tol).nonzero()[0]
+    y0 = _masked(z - h0, valid)
+    x_post, P_post, nis = position_update(x, P, y0, J0, R)
+    if iterations <= 1:
+        redo = np.zeros(0, np.int64)
+    elif isotropic_noise:
+        redo = ((y0 * y0).sum(axis=1) > relin_tol * relin_tol).nonzero()[0]
+        if redo.size:
+            redo = redo[_relinearise_needed(x[redo, :3], x_post[redo, :3], J0[redo], relin_tol)]
+    else:
+        redo = _relinearise_needed(x[:, :3], x_post[:, :3], J0, relin_tol).nonzero()[0]
     for _ in range(max(1, iterations) - 1):
         if redo.size == 0:
             break

@@ -353,12 +353,13 @@ class MultiDroneTracker:
             self._tracks = tr.with_(x=x, P=P, model_x=mx, model_P=mP, mode_probs=mu)
         elif every:
             x, P, nis = kalman.iterated_update(self._tracks.x, self._tracks.P, z, measure, R, valid=valid, first=first,
-                                               iterations=self.config.iekf_iterations)
+                                               iterations=self.config.iekf_iterations, isotropic_noise=R.ndim == 2)
             self._tracks = self._tracks.with_(x=x, P=P)
         else:
             x, P = self._tracks.x.copy(), self._tracks.P.copy()
             x[rows], P[rows], nis[rows] = kalman.iterated_update(
-                x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations)
+                x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations,
+                isotropic_noise=R.ndim == 2)
             self._tracks = self._tracks.with_(x=x, P=P)
         dof[rows] = 2 * got_rc.sum(axis=1)
         if self._adaptive:

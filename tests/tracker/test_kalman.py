@@ -359,3 +359,22 @@ def test_spd_inverse_inverts_ill_conditioned_blocks(m: int) -> None:
     S_inv = kalman.spd_inverse(S)
     np.testing.assert_allclose(S_inv, S_inv.transpose(0, 2, 1), rtol=0, atol=1e-6 * np.abs(S_inv).max())
     np.testing.assert_allclose(S_inv, np.linalg.inv(S), rtol=0, atol=1e-6 * np.abs(S_inv).max())
+
+
+def test_the_isotropic_noise_shortcut_relinearises_the_same_rows():
+    # With R = σ² I the step moves the predicted measurement by no more than the innovation,
+    # so rows with a small innovation skip the relinearisation test: same posterior either way.
+    rng = np.random.default_rng(11)
+    truth = np.column_stack([rng.uniform(-3, 3, 40), rng.uniform(8, 40, 40), rng.uniform(-2, 2, 40)])
+    x = np.zeros((40, 6))
+    x[:, :3] = truth + rng.normal(0, 0.05, (40, 3))
+    x[::4, :3] += rng.normal(0, 3.0, (10, 3))  # every fourth far off: large innovations, relinearised
+    P = np.tile(np.diag([4.0, 4.0, 4.0, 1.0, 1.0, 1.0]), (40, 1, 1))
+    z, _ = measure(truth, np.arange(40))
+    z = z + rng.normal(0, PIXEL_SIGMA_PX, z.shape)
+    want = kalman.iterated_update(x, P, z, measure, R_PX, iterations=3)
+    got = kalman.iterated_update(x, P, z, measure, R_PX, iterations=3, isotropic_noise=True)
+    for w, g in zip(want, got):
+        np.testing.assert_array_equal(g, w)
+    once = kalman.iterated_update(x, P, z, measure, R_PX, iterations=1)
+    assert not np.allclose(once[0], want[0])  # some rows were relinearised
