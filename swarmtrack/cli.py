@@ -199,6 +199,8 @@ def _add_tracker_options(p: argparse.ArgumentParser) -> None:
                    "(default 10; 1 = fixed process noise, and no acceleration estimate)")
     g.add_argument("--accel-tau", type=float, help="cv: time constant, s, of each track's running acceleration "
                    "estimate, fed into its prediction (default 0.3; 0 = off)")
+    g.add_argument("--turn-tau", type=float, help="cv: time constant, s, of each track's turn-rate estimate; the "
+                   "turning part of its acceleration input turns with its velocity (default 1; 0 = off)")
     g.add_argument("--max-coast", type=float, help="seconds a confirmed track may go unobserved (default 1)")
     g.add_argument("--confirm", type=_m_of_n, metavar="M/N", help="confirmation: M stereo hits in the first N frames (default 3/5)")
     g.add_argument("--reacquire", type=float, help="seconds a lost track stays re-acquirable (default 5)")
@@ -365,7 +367,8 @@ def _tracker_config(args: argparse.Namespace, *, default_sigma: float | None = N
         kw["pixel_sigma_px"] = sigma
     for arg, key in (("accel_std", "accel_std_mps2"), ("max_coast", "max_coast_secs"), ("reacquire", "reacquire_secs"),
                      ("min_range", "min_range_m"), ("max_range", "max_range_m"), ("max_speed", "max_speed_mps"),
-                     ("adaptive_max", "adaptive_max_scale"), ("accel_tau", "accel_tau_s")):
+                     ("adaptive_max", "adaptive_max_scale"), ("accel_tau", "accel_tau_s"),
+                     ("turn_tau", "turn_tau_s")):
         if getattr(args, arg) is not None:
             kw[key] = getattr(args, arg)
     if args.confirm is not None:

@@ -13,7 +13,7 @@ from tracker.imm import ImmConfig
 _INT_FIELDS = ("confirm_hits", "confirm_window", "iekf_iterations")
 # Infinity is a meaningful setting for limits (never retire, no range limit), not for noises.
 _FINITE_FIELDS = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "epipolar_gate_sigmas", "size_ratio_sigma",
-                  "accel_tau_s", "accel_level_gain")
+                  "accel_tau_s", "accel_level_gain", "turn_tau_s", "max_turn_rate_radps")
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,12 @@ class TrackerConfig:
         prediction as a known input, its error variance added to the covariance, so a
         sustained manoeuvre (a turn, a long acceleration) does not lag; and it keeps the
         adaptive level at least ``sqrt(1 + accel_level_gain · |a|² / accel_std_mps2²)``.
+    turn_tau_s, max_turn_rate_radps : with the acceleration estimate on, each track also
+        estimates its horizontal turn rate (weighted least squares over its stereo updates,
+        faded with time constant ``turn_tau_s`` s; 0 turns it off), and the turning part of
+        its acceleration input turns with its velocity, at most ``max_turn_rate_radps``
+        rad/s: a coordinated turn is then predicted without lag and without raising the
+        adaptive level, and a far drone's turn is read off its cross-range motion.
     max_speed_mps : a track faster than this is implausible for a drone and is deleted
         (a range runaway when only one camera sees it, or a bad initialisation).
     motion : ``"cv"`` (constant velocity, white-noise acceleration) or ``"imm"`` (an
@@ -87,13 +93,15 @@ class TrackerConfig:
     adaptive_nis_factor: float = 2.0
     accel_tau_s: float = 0.3
     accel_level_gain: float = 8.0
+    turn_tau_s: float = 1.0
+    max_turn_rate_radps: float = 2.0
     motion: str = "cv"
     imm: ImmConfig = field(default_factory=lambda: ImmConfig(ca_jerk_psd_m2s5=50.0))
 
     def __post_init__(self) -> None:
         positive = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "max_coast_secs", "max_speed_mps",
                     "adaptive_nis_factor",
-                    "max_range_m", "epipolar_gate_sigmas", "reacquire_max_dist_m")
+                    "max_range_m", "epipolar_gate_sigmas", "reacquire_max_dist_m", "max_turn_rate_radps")
         if self.motion not in ("cv", "imm"):
             raise InputError(f"tracker config motion: must be 'cv' or 'imm', got {self.motion!r}")
         if self.accel_std_mps2 is None:
@@ -126,7 +134,7 @@ class TrackerConfig:
         if self.iekf_iterations < 1:
             raise InputError(f"tracker config iekf_iterations: must be >= 1, got {self.iekf_iterations}")
         for name in ("tentative_max_coast_secs", "reacquire_secs", "min_range_m", "size_ratio_sigma", "accel_tau_s",
-                     "accel_level_gain"):
+                     "accel_level_gain", "turn_tau_s"):
             if getattr(self, name) < 0:
                 raise InputError(f"tracker config {name}: must be >= 0, got {getattr(self, name)}")
         if not self.adaptive_max_scale >= 1.0:

@@ -1,4 +1,5 @@
-"""Constant-velocity motion model in 3D: state layout, transition F and process noise Q.
+"""Constant-velocity motion model in 3D: state layout, transition F and process noise Q,
+and the estimates of a track's acceleration and turn rate that feed its prediction.
 
 State ``[x, y, z, vx, vy, vz]`` (m, m/s, world frame). Process noise is the discrete
 white-noise acceleration model (piecewise-constant acceleration over a step, Bar-Shalom,
@@ -65,3 +66,40 @@ def acceleration_input(dt_secs: float) -> tuple[np.ndarray, np.ndarray]:
     gain.setflags(write=False)
     spread.setflags(write=False)
     return gain, spread
+
+
+def turn_rate_evidence(velocity_mps: np.ndarray, sample_mps2: np.ndarray, noise_cov: np.ndarray,
+                       regulariser: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    """One frame's evidence about each track's horizontal turn rate ``ω`` (rad/s, about +z).
+
+    A coordinated turn accelerates a drone by ``a = ω h`` with ``h = ẑ × v = (-v_y, v_x)``
+    (horizontal, m/s). Given this frame's acceleration sample ``a (N, 3)`` (m/s², world)
+    with noise covariance ``C (N, 3, 3)`` (m²/s⁴), of which the horizontal block ``C_h`` is
+    used, the weighted least-squares evidence is the pair ``(hᵀ C_h⁻¹ h, hᵀ C_h⁻¹ a_h)``
+    (s², s): ``ω̂ = Σ hᵀC_h⁻¹a_h / Σ hᵀC_h⁻¹h`` over frames, with variance ``1 / Σ hᵀC_h⁻¹h``
+    (rad²/s²). ``C_h`` weighs the directions by how well they are measured, so a far drone's
+    turn is read off its well-observed cross-range motion, not its noisy range.
+    ``regulariser`` (m²/s⁴) is added to the diagonal of ``C_h`` so a singular ``C_h``
+    (a track not updated) stays invertible.
+    """
+    vx, vy = velocity_mps[:, 0], velocity_mps[:, 1]
+    c00 = noise_cov[:, 0, 0] + regulariser
+    c11 = noise_cov[:, 1, 1] + regulariser
+    c01 = noise_cov[:, 0, 1]
+    inv_det = 1.0 / (c00 * c11 - c01 * c01)
+    u0 = (vy * c11 + vx * c01) * inv_det  # -(C_h⁻¹ h)[0]
+    u1 = (vy * c01 + vx * c00) * inv_det  # (C_h⁻¹ h)[1]
+    return u1 * vx + u0 * vy, u1 * sample_mps2[:, 1] - u0 * sample_mps2[:, 0]
+
+
+def shrunk_turn_rate(info_s2: np.ndarray, moment_s: np.ndarray, max_rate_radps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Turn-rate estimates ``(N,)`` rad/s from accumulated evidence (see
+    :func:`turn_rate_evidence`): ``ω̂ = moment / info`` clipped to ``±max_rate_radps``,
+    shrunk like :func:`shrunk_acceleration` by ``max(1 - var / ω̂², 0)`` (``var = 1 / info``)
+    so that noise alone feeds no turn; and their error variance ``shrink · var``
+    (rad²/s²). No evidence (``info = 0``) gives 0 and 0."""
+    inv = 1.0 / (info_s2 + 1e-300)
+    w = np.minimum(np.maximum(moment_s * inv, -max_rate_radps), max_rate_radps)
+    z2 = info_s2 * (w * w)  # ω̂² / var
+    shrink = np.maximum(z2 - 1.0, 0.0) / np.maximum(z2, 1e-300)
+    return w * shrink, shrink * inv

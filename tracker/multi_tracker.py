@@ -35,7 +35,8 @@ from geometry.triangulation import triangulate
 from tracker import imm, kalman
 from tracker.association import assign, gate_pairs_mahalanobis
 from tracker.config import TrackerConfig
-from tracker.motion import acceleration_input, cv_process_noise, cv_transition, shrunk_acceleration
+from tracker.motion import (acceleration_input, cv_process_noise, cv_transition, shrunk_acceleration, shrunk_turn_rate,
+                            turn_rate_evidence)
 from tracker.swap import SWAP_DRIFT, SWAP_THRESHOLD, crossed_tracks_log_likelihood, cusum, swap_log_likelihood
 from tracker.track_table import TrackTable
 from tracker.types import CameraDetections, FrameDetections, FrameResult, TrackEvent, TrackStatus
@@ -88,6 +89,7 @@ class MultiDroneTracker:
         self._imm = replace(cfg.imm, cv_accel_std_mps2=cfg.accel_std_mps2) if cfg.motion == "imm" else None
         self._adaptive = self._imm is None and cfg.adaptive_max_scale > 1.0
         self._accel_input = self._adaptive and cfg.accel_tau_s > 0
+        self._turn_input = self._accel_input and cfg.turn_tau_s > 0
         self._dt = 0.0
         self._restore_seen: dict[int, tuple] = {}  # track ID -> (time, point, covariance) of a lost view's candidate
         self._tracks = TrackTable.empty(cfg.n_models)
@@ -365,7 +367,7 @@ class MultiDroneTracker:
         if self._adaptive:
             q_floor = None
             if self._accel_input:
-                q_floor = self._update_acceleration(prior, rows, got_rc.sum(axis=1) >= 2)
+                q_floor = self._update_acceleration(prior, dof >= 4)
             if every:
                 self._adapt_process_noise(rows, nis, dof, missed=None, q_floor=q_floor)
             else:
@@ -373,40 +375,67 @@ class MultiDroneTracker:
                                           q_floor=None if q_floor is None else q_floor[rows])
         return nis, dof, masks
 
-    def _update_acceleration(self, prior: TrackTable, rows: np.ndarray, stereo: np.ndarray) -> np.ndarray:
-        """Refresh each track's running acceleration estimate; returns (N,) the manoeuvre
-        level it implies for every track (a floor for ``q_scale``).
+    def _update_acceleration(self, prior: TrackTable, stereo: np.ndarray) -> np.ndarray:
+        """Refresh each track's running acceleration (and turn-rate) estimate; returns (N,)
+        the manoeuvre level it implies for every track (a floor for ``q_scale``).
 
         With the acceleration input ``a_in`` of the prediction, the velocity the update
         settles on changed by ``a_in dt + Δv`` over the frame (``Δv`` the update's velocity
-        correction): ``a_in + Δv / dt`` is this frame's acceleration sample (m/s², world). A
-        stereo update feeds it into an exponential average of time constant ``accel_tau_s``,
-        ``m ← λ m + (1 - λ) a``, ``λ = exp(-dt / τ)``; under a consistent filter the
-        corrections are independent with covariance ``P⁻_vv - P⁺_vv``, so the average's noise
-        variance follows ``var ← λ² var + (1 - λ)² tr(P⁻_vv - P⁺_vv) / dt²``. Frames without
-        a stereo update (one camera: range unobserved; or none) only fade ``m`` by ``λ``, so
-        an acceleration is not extrapolated along a line of sight nobody measures. The level
-        is ``sqrt(1 + κ τ² / σ_a²)`` with ``τ² = max(|m|² - var, 0)`` the acceleration's
-        estimated power and ``κ = accel_level_gain``.
+        correction): ``a = a_in + Δv / dt`` is this frame's acceleration sample (m/s², world),
+        and under a consistent filter the corrections are independent with covariance
+        ``C = (P⁻_vv - P⁺_vv) / dt²``. A stereo update feeds
+
+        * the turn rate (``turn_tau_s > 0``): the evidence ``(hᵀC⁻¹h, hᵀC⁻¹a)``,
+          ``h = ẑ × v`` (the predicted ``v``: the updated one holds this very correction), is
+          added to sums faded by ``exp(-dt / turn_tau_s)``; the shrunk rate
+          ``ω`` is their weighted least-squares solution (``motion.turn_rate_evidence``);
+        * the rest of the acceleration, ``a - ω_in h`` (``ω_in`` the rate of the last input):
+          an exponential average of time constant ``accel_tau_s``, ``m ← λ m + (1 - λ) a``,
+          ``λ = exp(-dt / τ)``, with noise variance ``var ← λ² var + (1 - λ)² tr C``.
+
+        The next input is ``ω h + shrunk(m)``: a coordinated turn's acceleration turns with
+        the velocity instead of lagging behind it, and a far drone's turn is read off its
+        well-measured cross-range motion. Frames without a stereo update (one camera: range
+        unobserved; or none) feed nothing: ``m`` fades (its noise variance is kept, so its
+        input shrinks away faster still) and so do the turn-rate sums, so nothing is
+        extrapolated for long along a line of sight nobody measures. The level is
+        ``sqrt(1 + κ τ² / σ_a²)`` with ``τ² = max(|m|² - var, 0)`` the remaining acceleration's
+        estimated power and ``κ = accel_level_gain``: a turn the input follows does not raise it.
         """
         cfg, tr, dt = self.config, self._tracks, self._dt
-        lam = math.exp(-dt / cfg.accel_tau_s) if dt > 0 else 1.0
-        m, var = tr.accel_mps2 * lam, tr.accel_var
-        fed = rows[stereo]
-        if dt > 0 and fed.size:
-            gain = 1.0 - lam
-            # this frame's acceleration samples, a_in + Δv / dt, and their noise tr(P⁻_vv - P⁺_vv) / dt²
-            sample = (tr.x[:, 3:] - prior.x[:, 3:]) * (gain / dt) + gain * prior.accel_in_mps2
-            dP = np.einsum("nii->n", prior.P[:, 3:, 3:] - tr.P[:, 3:, 3:])
-            fed_var = (lam * lam) * var + (gain / dt) ** 2 * np.maximum(dP, 0.0)
-            if fed.size == len(tr):  # the usual frame: every track fed, no gathers
-                m, var = m + sample, fed_var
-            else:
-                m[fed] += sample[fed]
-                var = var.copy()
-                var[fed] = fed_var[fed]
+        turn = self._turn_input
+        m, var = tr.accel_mps2, tr.accel_var
+        if turn:
+            info, moment = tr.turn_info, tr.turn_moment
+        v = tr.x[:, 3:]
+        if dt > 0:
+            lam = math.exp(-dt / cfg.accel_tau_s)
+            sample = (v - prior.x[:, 3:]) * (1.0 / dt) + prior.accel_in_mps2  # this frame's a, m/s²
+            dPv = prior.P[:, 3:, 3:] - tr.P[:, 3:, 3:]
+            noise = np.maximum(dPv[:, 0, 0] + dPv[:, 1, 1] + dPv[:, 2, 2], 0.0) * (((1.0 - lam) / dt) ** 2)
+            if turn:
+                fade = math.exp(-dt / cfg.turn_tau_s)
+                # h from the predicted velocity: the posterior one holds this very correction
+                d_info, d_moment = turn_rate_evidence(prior.x[:, 3:], sample, dPv * (1.0 / (dt * dt)))
+                info = info * fade + d_info * stereo
+                moment = moment * fade + d_moment * stereo
+                w_in = tr.turn_rate  # the turn input's part of the sample: w_in (ẑ × v)
+                sample[:, 0] += w_in * v[:, 1]
+                sample[:, 1] -= w_in * v[:, 0]
+            # rows without a stereo update get no sample: m only fades, its noise variance is kept
+            m = m * lam + sample * ((1.0 - lam) * stereo)[:, None]
+            var = var * (1.0 - (1.0 - lam * lam) * stereo) + noise * stereo
         a_in, a_var, power = shrunk_acceleration(m, var, with_power=True)
-        self._tracks = tr.with_(accel_mps2=m, accel_var=var, accel_in_mps2=a_in, accel_in_var=a_var)
+        if turn:
+            w, w_var = shrunk_turn_rate(info, moment, cfg.max_turn_rate_radps)
+            a_in[:, 0] -= w * v[:, 1]
+            a_in[:, 1] += w * v[:, 0]
+            # error of w (ẑ × v): var(w) |v_h|² + (w² + var(w)) tr P_vhvh, spread over the two horizontal axes
+            a_var += 0.5 * (w_var * (v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1]) + (w * w + w_var) * (tr.P[:, 3, 3] + tr.P[:, 4, 4]))
+            self._tracks = tr.with_(accel_mps2=m, accel_var=var, accel_in_mps2=a_in, accel_in_var=a_var,
+                                    turn_info=info, turn_moment=moment, turn_rate=w)
+        else:
+            self._tracks = tr.with_(accel_mps2=m, accel_var=var, accel_in_mps2=a_in, accel_in_var=a_var)
         # (a track without a stereo update this frame keeps its level: see _adapt_process_noise)
         return np.sqrt(1.0 + (cfg.accel_level_gain / cfg.accel_std_mps2**2) * power)
 
@@ -597,7 +626,7 @@ class MultiDroneTracker:
         P[rows] = 0.0
         P[rows, :3, :3] = np.asarray(merge.covariances)
         P[rows, 3:, 3:] = np.eye(3) * self.config.init_speed_std_mps**2
-        forget = {k: getattr(self._tracks, k).copy() for k in ("accel_mps2", "accel_var", "accel_in_mps2", "accel_in_var")}
+        forget = {k: getattr(self._tracks, k).copy() for k in _MOTION_COLUMNS}
         for column in forget.values():
             column[rows] = 0.0  # a restart forgets the old (wrong) track's motion
         self._tracks = self._tracks.with_(x=x, P=P, **forget)
@@ -986,7 +1015,8 @@ class MultiDroneTracker:
                           n_frames=np.ones(n, np.int64), short_streak=np.zeros(n, np.int64),
                           single_streak=np.zeros(n, np.int64), q_scale=np.ones(n), swap_score=np.zeros(n),
                           accel_mps2=np.zeros((n, 3)), accel_var=np.zeros(n), accel_in_mps2=np.zeros((n, 3)),
-                          accel_in_var=np.zeros(n), last_views=np.zeros(n, np.int64),
+                          accel_in_var=np.zeros(n), turn_info=np.zeros(n), turn_moment=np.zeros(n),
+                          turn_rate=np.zeros(n), last_views=np.zeros(n, np.int64),
                           **self._new_models(x, P))
         self._tracks = self._tracks.concat(born)
         for k in range(n):
@@ -1142,6 +1172,10 @@ def _pixel_noise(m: int, sigma_px: float) -> np.ndarray:
     R = np.eye(m) * sigma_px**2
     R.setflags(write=False)
     return R
+
+
+#: Columns of a track's motion estimates, which a restart forgets.
+_MOTION_COLUMNS = ("accel_mps2", "accel_var", "accel_in_mps2", "accel_in_var", "turn_info", "turn_moment", "turn_rate")
 
 
 @lru_cache(maxsize=64)

@@ -19,7 +19,10 @@ class TrackTable:
     m/s², refreshed by stereo updates) and ``accel_var`` that estimate's noise variance (summed
     over the axes, m²/s⁴), ``accel_in_mps2 (N, 3)`` / ``accel_in_var`` the part of it the next
     prediction takes as a known input and that input's error variance per axis (m²/s⁴, see
-    ``tracker.motion.shrunk_acceleration``), ``last_views`` the camera bit mask of its latest update (0: none
+    ``tracker.motion.shrunk_acceleration``), ``turn_info`` (s²) / ``turn_moment`` (s) the faded
+    evidence about its horizontal turn rate and ``turn_rate`` (rad/s, about +z) the shrunk
+    rate its prediction input turns with (``tracker.motion.turn_rate_evidence``; with a turn
+    rate, ``accel_mps2`` holds the rest of the acceleration), ``last_views`` the camera bit mask of its latest update (0: none
     yet), ``swap_score`` the CUSUM of the evidence that its two-view pair is
     two drones crossed (``tracker.swap``, log-likelihood units, 0 when none); times are
     seconds on the frames' clock. With an IMM, ``model_x (N, r, 9)``, ``model_P (N, r, 9, 9)``
@@ -43,6 +46,9 @@ class TrackTable:
     accel_var: np.ndarray
     accel_in_mps2: np.ndarray
     accel_in_var: np.ndarray
+    turn_info: np.ndarray
+    turn_moment: np.ndarray
+    turn_rate: np.ndarray
     last_views: np.ndarray
     model_x: np.ndarray
     model_P: np.ndarray
@@ -56,7 +62,8 @@ class TrackTable:
             born_s=np.zeros(0), last_update_s=np.zeros(0), hits=np.zeros(0, np.int64), n_frames=np.zeros(0, np.int64),
             short_streak=np.zeros(0, np.int64), single_streak=np.zeros(0, np.int64), q_scale=np.zeros(0),
             swap_score=np.zeros(0), accel_mps2=np.zeros((0, 3)), accel_var=np.zeros(0),
-            accel_in_mps2=np.zeros((0, 3)), accel_in_var=np.zeros(0), last_views=np.zeros(0, np.int64),
+            accel_in_mps2=np.zeros((0, 3)), accel_in_var=np.zeros(0), turn_info=np.zeros(0), turn_moment=np.zeros(0), turn_rate=np.zeros(0),
+            last_views=np.zeros(0, np.int64),
         )
 
     def __len__(self) -> int:

@@ -76,3 +76,59 @@ def test_acceleration_input_moves_the_prediction_and_widens_it() -> None:
     G = np.vstack([0.5 * dt * dt * np.eye(3), dt * np.eye(3)])
     np.testing.assert_allclose(spread, G @ G.T, rtol=1e-15)
     assert np.linalg.eigvalsh(spread).min() > -1e-18  # a covariance shape: PSD
+
+
+def test_turn_rate_evidence_is_the_weighted_least_squares_of_the_horizontal_components() -> None:
+    from tracker.motion import turn_rate_evidence
+
+    rng = np.random.default_rng(4)
+    n = 50
+    A = rng.normal(size=(n, 3, 3))
+    C = A @ A.transpose(0, 2, 1) + 0.1 * np.eye(3)
+    v, a = rng.normal(size=(n, 3)) * 3.0, rng.normal(size=(n, 3))
+    info, moment = turn_rate_evidence(v, a, C, regulariser=1e-4)
+    for k in range(n):
+        h = np.array([-v[k, 1], v[k, 0]])
+        W = np.linalg.inv(C[k, :2, :2] + 1e-4 * np.eye(2))
+        assert info[k] == pytest.approx(h @ W @ h, rel=1e-9)
+        assert moment[k] == pytest.approx(h @ W @ a[k, :2], rel=1e-9, abs=1e-12)
+    # a track without an update (C = 0) gives finite evidence, which the caller weighs by 0
+    info0, moment0 = turn_rate_evidence(v[:1], a[:1], np.zeros((1, 3, 3)))
+    assert np.isfinite(info0).all() and np.isfinite(moment0).all()
+
+
+def test_turn_rate_is_read_off_the_well_measured_direction() -> None:
+    # A drone flying along x (range, badly measured: std 3 m/s²) turning at 0.4 rad/s: its
+    # centripetal acceleration is along y (cross-range, std 0.1 m/s²). The weighted sums
+    # recover the rate to its predicted precision; an unweighted fit is far noisier.
+    from tracker.motion import shrunk_turn_rate, turn_rate_evidence
+
+    rng = np.random.default_rng(11)
+    w_true, frames = 0.4, 60
+    v = np.tile([[4.0, 0.0, 0.0]], (frames, 1))
+    h = np.stack([-v[:, 1], v[:, 0], np.zeros(frames)], axis=1)
+    C = np.tile(np.diag([9.0, 0.01, 0.01]), (frames, 1, 1))
+    errors, plain = [], []
+    for _ in range(200):
+        a = w_true * h + rng.normal(size=(frames, 3)) * np.sqrt([9.0, 0.01, 0.01])
+        info, moment = turn_rate_evidence(v, a, C)
+        errors.append(moment.sum() / info.sum() - w_true)
+        plain.append((h * a).sum() / (h * h).sum() - w_true)
+        sigma = 1.0 / np.sqrt(info.sum())
+    assert abs(np.mean(errors)) < 3 * sigma / np.sqrt(200)
+    assert np.std(errors) == pytest.approx(sigma, rel=0.2)
+    w, w_var = shrunk_turn_rate(np.array([info.sum()]), np.array([moment.sum()]), 2.0)
+    assert w[0] == pytest.approx(w_true, abs=4 * sigma) and 0 < w_var[0] <= sigma**2
+
+
+def test_shrunk_turn_rate_drops_noise_clips_and_handles_no_evidence() -> None:
+    from tracker.motion import shrunk_turn_rate
+
+    info = np.array([100.0, 100.0, 0.0, 100.0])  # var = 0.01 rad²/s²
+    moment = np.array([50.0, 2.0, 0.0, 1000.0])  # w = 0.5 (z² = 25), 0.02 (noise), none, 10 (clipped)
+    w, w_var = shrunk_turn_rate(info, moment, 2.0)
+    assert w[0] == pytest.approx(0.5 * (1 - 0.01 / 0.25)) and w_var[0] == pytest.approx(0.01 * 0.96)
+    assert w[1] == 0.0 and w_var[1] == 0.0
+    assert w[2] == 0.0 and w_var[2] == 0.0
+    assert w[3] == pytest.approx(2.0 * (1 - 0.01 / 4.0))
+    assert np.isfinite(w).all() and np.isfinite(w_var).all()

@@ -241,13 +241,39 @@ def test_a_steady_turn_is_tracked_without_lag_by_the_acceleration_estimate():
             r = tracker.step(_frame(k, t, p[None], rng, sigma=0.5))
             if t > 3.0 and r.reported().any():
                 errs.append(np.linalg.norm(r.states[r.reported()][0, :3] - p))
-                accel = (tracker._tracks.accel_mps2[0], -radius * w * w * np.array([np.cos(w * t), np.sin(w * t), 0.0]))
+                accel = (tracker._tracks.accel_in_mps2[0], -radius * w * w * np.array([np.cos(w * t), np.sin(w * t), 0.0]))
         return float(np.sqrt(np.mean(np.square(errs)))), accel
 
     on, (a_est, a_true) = flight_error(TrackerConfig(pixel_sigma_px=0.5))
     off, _ = flight_error(TrackerConfig(pixel_sigma_px=0.5, accel_tau_s=0.0))
     assert np.linalg.norm(a_est - a_true) < 0.4 * np.linalg.norm(a_true)
     assert on < off
+
+
+def test_a_far_turn_is_predicted_by_its_turn_rate():
+    # A coordinated turn at 30 m, where range is 30x noisier than cross-range: the
+    # acceleration samples along the line of sight are mostly noise, but the turn rate is read
+    # off the cross-range motion and the input turns with the velocity. The estimated rate
+    # matches the truth, and the error is smaller than with the turn rate off.
+    def flight(cfg: TrackerConfig) -> tuple[float, float]:
+        rng = np.random.default_rng(17)
+        tracker = MultiDroneTracker(RIG, cfg)
+        centre, radius, speed = np.array([0.0, 30.0, 0.0]), 6.0, 4.0
+        w = speed / radius
+        errs, rates = [], []
+        for k in range(360):
+            t = k / 30
+            p = centre + radius * np.array([np.cos(w * t), np.sin(w * t), 0.0])
+            r = tracker.step(_frame(k, t, p[None], rng, sigma=0.5))
+            if t > 4.0 and r.reported().any():
+                errs.append(np.linalg.norm(r.states[r.reported()][0, :3] - p))
+                rates.append(float(tracker._tracks.turn_rate[0]) / w)
+        return float(np.sqrt(np.mean(np.square(errs)))), float(np.median(rates))
+
+    on, rate = flight(TrackerConfig(pixel_sigma_px=0.5))
+    off, rate_off = flight(TrackerConfig(pixel_sigma_px=0.5, turn_tau_s=0.0))
+    assert rate == pytest.approx(1.0, abs=0.15) and rate_off == 0.0
+    assert on < 0.85 * off
 
 
 def test_one_camera_keeps_the_calm_process_noise():
