@@ -34,6 +34,9 @@ def cv_process_noise(dt_secs: float, accel_std_mps2: float) -> np.ndarray:
     return Q
 
 
+_ONES3 = np.ones(3)
+
+
 def shrunk_acceleration(mean_mps2: np.ndarray, var_m2s4: np.ndarray, *, with_power: bool = False):
     """Shrunk acceleration estimates and their error variances, batched over tracks.
 
@@ -45,7 +48,7 @@ def shrunk_acceleration(mean_mps2: np.ndarray, var_m2s4: np.ndarray, *, with_pow
     shrunk ``(N, 3)`` estimates and their error variance per axis ``(N,)``, the
     Gaussian posterior's ``shrink · var / 3`` (and ``τ² (N,)``, m²/s⁴, with ``with_power``).
     """
-    n2 = (mean_mps2 * mean_mps2).sum(axis=1)
+    n2 = np.square(mean_mps2) @ _ONES3
     power = np.maximum(n2 - var_m2s4, 0.0)
     shrink = power / np.maximum(n2, 1e-300)
     out = mean_mps2 * shrink[:, None], shrink * var_m2s4 * (1.0 / 3.0)
@@ -68,27 +71,27 @@ def acceleration_input(dt_secs: float) -> tuple[np.ndarray, np.ndarray]:
     return gain, spread
 
 
-def turn_rate_evidence(velocity_mps: np.ndarray, sample_mps2: np.ndarray, noise_cov: np.ndarray,
+def turn_rate_evidence(velocity_mps: np.ndarray, sample_mps2: np.ndarray, cov_xx: np.ndarray, cov_yy: np.ndarray,
+                       cov_xy: np.ndarray, *, scale: float = 1.0,
                        regulariser: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
     """One frame's evidence about each track's horizontal turn rate ``ω`` (rad/s, about +z).
 
     A coordinated turn accelerates a drone by ``a = ω h`` with ``h = ẑ × v = (-v_y, v_x)``
     (horizontal, m/s). Given this frame's acceleration sample ``a (N, 3)`` (m/s², world)
-    with noise covariance ``C (N, 3, 3)`` (m²/s⁴), of which the horizontal block ``C_h`` is
-    used, the weighted least-squares evidence is the pair ``(hᵀ C_h⁻¹ h, hᵀ C_h⁻¹ a_h)``
-    (s², s): ``ω̂ = Σ hᵀC_h⁻¹a_h / Σ hᵀC_h⁻¹h`` over frames, with variance ``1 / Σ hᵀC_h⁻¹h``
-    (rad²/s²). ``C_h`` weighs the directions by how well they are measured, so a far drone's
-    turn is read off its well-observed cross-range motion, not its noisy range.
-    ``regulariser`` (m²/s⁴) is added to the diagonal of ``C_h`` so a singular ``C_h``
-    (a track not updated) stays invertible.
+    whose horizontal components have noise covariance ``C = [[xx, xy], [xy, yy]] / scale``
+    (entries ``(N,)``; ``C`` in m²/s⁴), the weighted least-squares evidence is the pair
+    ``(hᵀ C⁻¹ h, hᵀ C⁻¹ a_h)`` (s², s): ``ω̂ = Σ hᵀC⁻¹a_h / Σ hᵀC⁻¹h`` over frames, with
+    variance ``1 / Σ hᵀC⁻¹h`` (rad²/s²). ``C`` weighs the directions by how well they are
+    measured, so a far drone's turn is read off its well-observed cross-range motion, not
+    its noisy range. ``regulariser`` (m²/s⁴) is added to the diagonal of ``C`` so a
+    singular ``C`` (a track not updated) stays invertible.
     """
     vx, vy = velocity_mps[:, 0], velocity_mps[:, 1]
-    c00 = noise_cov[:, 0, 0] + regulariser
-    c11 = noise_cov[:, 1, 1] + regulariser
-    c01 = noise_cov[:, 0, 1]
-    inv_det = 1.0 / (c00 * c11 - c01 * c01)
-    u0 = (vy * c11 + vx * c01) * inv_det  # -(C_h⁻¹ h)[0]
-    u1 = (vy * c01 + vx * c00) * inv_det  # (C_h⁻¹ h)[1]
+    reg = regulariser * scale
+    c00, c11 = cov_xx + reg, cov_yy + reg
+    inv_det = scale / (c00 * c11 - cov_xy * cov_xy)
+    u0 = (vy * c11 + vx * cov_xy) * inv_det  # -(C⁻¹ h)[0]
+    u1 = (vy * cov_xy + vx * c00) * inv_det  # (C⁻¹ h)[1]
     return u1 * vx + u0 * vy, u1 * sample_mps2[:, 1] - u0 * sample_mps2[:, 0]
 
 

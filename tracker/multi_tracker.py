@@ -172,10 +172,14 @@ class MultiDroneTracker:
         """(N,) the white-acceleration std (m/s²) the next prediction uses per track (see
         ``_advance_time``: the calm level while one camera updates the track), plus the
         uncertainty of its acceleration input."""
-        sigma2 = (_prediction_scale(tracks) * self.config.accel_std_mps2) ** 2
+        return np.sqrt(self._level_variance(tracks))
+
+    def _level_variance(self, tracks: TrackTable) -> np.ndarray:
+        """(N,) white-acceleration variance (m²/s⁴) of each track's next prediction."""
+        sigma2 = np.square(_prediction_scale(tracks) * self.config.accel_std_mps2)
         if self._accel_input:
-            sigma2 = sigma2 + tracks.accel_in_var
-        return np.sqrt(sigma2)
+            sigma2 += tracks.accel_in_var
+        return sigma2
 
     # ------------------------------------------------------------------ steps
     def _advance_time(self, frame: int, t: float) -> None:
@@ -191,13 +195,14 @@ class MultiDroneTracker:
             else:
                 tr = self._tracks
                 F, Q = _cv_models(dt, self.config.accel_std_mps2)
-                if self._adaptive and tr.q_scale.max() > 1.0:  # per-track manoeuvre level
-                    Q = Q * (_prediction_scale(tr) ** 2)[:, None, None]
                 if self._accel_input:  # the acceleration estimate as a known input, its error as noise
+                    # Q = σ² G G' = σ² · spread: the input's error variance adds to each track's level
                     gain, spread = acceleration_input(dt)
-                    x, P = kalman.predict(tr.x, tr.P, F, Q + tr.accel_in_var[:, None, None] * spread)
+                    x, P = kalman.predict(tr.x, tr.P, F, self._level_variance(tr)[:, None, None] * spread)
                     x += tr.accel_in_mps2[:, _XYZXYZ] * gain
                 else:
+                    if self._adaptive and tr.q_scale.max() > 1.0:  # per-track manoeuvre level
+                        Q = Q * (_prediction_scale(tr) ** 2)[:, None, None]
                     x, P = kalman.predict(tr.x, tr.P, F, Q)
                 self._tracks = tr.with_(x=x, P=P)
         self._time, self._frame = t, frame
@@ -410,28 +415,33 @@ class MultiDroneTracker:
         v = tr.x[:, 3:]
         if dt > 0:
             lam = math.exp(-dt / cfg.accel_tau_s)
+            fed = stereo.astype(np.float64)
             sample = (v - prior.x[:, 3:]) * (1.0 / dt) + prior.accel_in_mps2  # this frame's a, m/s²
-            dPv = prior.P[:, 3:, 3:] - tr.P[:, 3:, 3:]
-            noise = np.maximum(dPv[:, 0, 0] + dPv[:, 1, 1] + dPv[:, 2, 2], 0.0) * (((1.0 - lam) / dt) ** 2)
+            # P⁻_vv - P⁺_vv entries (xx, yy, zz, xy) in one gather of the flattened covariances
+            dPv = prior.P.reshape(-1, 36)[:, _VV_ENTRIES] - tr.P.reshape(-1, 36)[:, _VV_ENTRIES]
+            noise = np.maximum(dPv @ _TRACE_OF_ENTRIES, 0.0) * ((((1.0 - lam) / dt) ** 2) * fed)
             if turn:
                 fade = math.exp(-dt / cfg.turn_tau_s)
-                # h from the predicted velocity: the posterior one holds this very correction
-                d_info, d_moment = turn_rate_evidence(prior.x[:, 3:], sample, dPv * (1.0 / (dt * dt)))
-                info = info * fade + d_info * stereo
-                moment = moment * fade + d_moment * stereo
+                # h from the predicted velocity: the updated one holds this very correction
+                d_info, d_moment = turn_rate_evidence(prior.x[:, 3:], sample, dPv[:, 0], dPv[:, 1], dPv[:, 3],
+                                                      scale=dt * dt)
+                info = info * fade + d_info * fed
+                moment = moment * fade + d_moment * fed
                 w_in = tr.turn_rate  # the turn input's part of the sample: w_in (ẑ × v)
                 sample[:, 0] += w_in * v[:, 1]
                 sample[:, 1] -= w_in * v[:, 0]
             # rows without a stereo update get no sample: m only fades, its noise variance is kept
-            m = m * lam + sample * ((1.0 - lam) * stereo)[:, None]
-            var = var * (1.0 - (1.0 - lam * lam) * stereo) + noise * stereo
+            m = m * lam + sample * ((1.0 - lam) * fed)[:, None]
+            var = var * (1.0 - (1.0 - lam * lam) * fed) + noise
         a_in, a_var, power = shrunk_acceleration(m, var, with_power=True)
         if turn:
             w, w_var = shrunk_turn_rate(info, moment, cfg.max_turn_rate_radps)
             a_in[:, 0] -= w * v[:, 1]
             a_in[:, 1] += w * v[:, 0]
             # error of w (ẑ × v): var(w) |v_h|² + (w² + var(w)) tr P_vhvh, spread over the two horizontal axes
-            a_var += 0.5 * (w_var * (v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1]) + (w * w + w_var) * (tr.P[:, 3, 3] + tr.P[:, 4, 4]))
+            vx, vy = v[:, 0], v[:, 1]
+            p_vh = tr.P.reshape(-1, 36)[:, _VH_ENTRIES] @ _HALF_PAIR  # (P_vxvx + P_vyvy) / 2
+            a_var += w_var * (0.5 * (vx * vx + vy * vy)) + (w * w + w_var) * p_vh
             self._tracks = tr.with_(accel_mps2=m, accel_var=var, accel_in_mps2=a_in, accel_in_var=a_var,
                                     turn_info=info, turn_moment=moment, turn_rate=w)
         else:
@@ -1174,6 +1184,11 @@ def _pixel_noise(m: int, sigma_px: float) -> np.ndarray:
     return R
 
 
+#: Flat indices into a (6, 6) covariance: velocity (x, x), (y, y), (z, z), (x, y); and (x, x), (y, y).
+_VV_ENTRIES = np.array([21, 28, 35, 22])
+_VH_ENTRIES = np.array([21, 28])
+_TRACE_OF_ENTRIES = np.array([1.0, 1.0, 1.0, 0.0])
+_HALF_PAIR = np.array([0.5, 0.5])
 #: Columns of a track's motion estimates, which a restart forgets.
 _MOTION_COLUMNS = ("accel_mps2", "accel_var", "accel_in_mps2", "accel_in_var", "turn_info", "turn_moment", "turn_rate")
 

@@ -161,11 +161,12 @@ def crossed_tracks_log_likelihood(
     p, m, n, d_mp = p[both], m[both], n[both], d_mp[both]
     if n.size == 0:
         return llr, partner
-    d_own_n, d_own_m = np.split(_epipolar_rowwise(F, held_a[np.r_[n, m]], held_b[np.r_[n, m]]) ** 2 / s2, 2)
-    gain = 0.5 * (d_own_n + d_own_m - d_pm[p, m] - d_mp)
+    # every held pair's own costs at once: one call on N rows beats gathers of the candidates
+    d_own = _epipolar_rowwise(F, held_a, held_b) ** 2 / s2
+    gain = 0.5 * (d_own[n] + d_own[m] - d_pm[p, m] - d_mp)
     if size_cost is not None:
-        own_n, own_m = np.split(own_size_cost(np.r_[n, m]), 2)
-        gain = gain + 0.5 * (own_n + own_m)  # the most the size cue can add
+        own = own_size_cost(np.arange(N))
+        gain = gain + 0.5 * (own[n] + own[m])  # the most the size cue can add
         maybe = gain > SWAP_DRIFT
         p, m, n, gain = p[maybe], m[maybe], n[maybe], gain[maybe]
         if n.size:  # one batched call for both exchanged pairs, (n, m) and (m, n)

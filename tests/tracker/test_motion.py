@@ -86,14 +86,14 @@ def test_turn_rate_evidence_is_the_weighted_least_squares_of_the_horizontal_comp
     A = rng.normal(size=(n, 3, 3))
     C = A @ A.transpose(0, 2, 1) + 0.1 * np.eye(3)
     v, a = rng.normal(size=(n, 3)) * 3.0, rng.normal(size=(n, 3))
-    info, moment = turn_rate_evidence(v, a, C, regulariser=1e-4)
+    info, moment = turn_rate_evidence(v, a, C[:, 0, 0], C[:, 1, 1], C[:, 0, 1], scale=4.0, regulariser=1e-4)
     for k in range(n):
         h = np.array([-v[k, 1], v[k, 0]])
-        W = np.linalg.inv(C[k, :2, :2] + 1e-4 * np.eye(2))
+        W = np.linalg.inv(C[k, :2, :2] / 4.0 + 1e-4 * np.eye(2))
         assert info[k] == pytest.approx(h @ W @ h, rel=1e-9)
         assert moment[k] == pytest.approx(h @ W @ a[k, :2], rel=1e-9, abs=1e-12)
     # a track without an update (C = 0) gives finite evidence, which the caller weighs by 0
-    info0, moment0 = turn_rate_evidence(v[:1], a[:1], np.zeros((1, 3, 3)))
+    info0, moment0 = turn_rate_evidence(v[:1], a[:1], np.zeros(1), np.zeros(1), np.zeros(1))
     assert np.isfinite(info0).all() and np.isfinite(moment0).all()
 
 
@@ -111,7 +111,7 @@ def test_turn_rate_is_read_off_the_well_measured_direction() -> None:
     errors, plain = [], []
     for _ in range(200):
         a = w_true * h + rng.normal(size=(frames, 3)) * np.sqrt([9.0, 0.01, 0.01])
-        info, moment = turn_rate_evidence(v, a, C)
+        info, moment = turn_rate_evidence(v, a, C[:, 0, 0], C[:, 1, 1], C[:, 0, 1])
         errors.append(moment.sum() / info.sum() - w_true)
         plain.append((h * a).sum() / (h * h).sum() - w_true)
         sigma = 1.0 / np.sqrt(info.sum())
@@ -132,3 +132,13 @@ def test_shrunk_turn_rate_drops_noise_clips_and_handles_no_evidence() -> None:
     assert w[2] == 0.0 and w_var[2] == 0.0
     assert w[3] == pytest.approx(2.0 * (1 - 0.01 / 4.0))
     assert np.isfinite(w).all() and np.isfinite(w_var).all()
+
+
+@pytest.mark.parametrize("dt_secs", [1.0 / 30.0, 0.1, 1.0])
+def test_acceleration_input_spread_is_the_unit_process_noise(dt_secs: float) -> None:
+    # The tracker adds the input's error variance to its white-noise level: Q = σ² · spread.
+    from tracker.motion import acceleration_input
+
+    gain, spread = acceleration_input(dt_secs)
+    np.testing.assert_allclose(cv_process_noise(dt_secs, 2.5), 2.5**2 * spread, rtol=1e-12)
+    np.testing.assert_allclose(gain, [dt_secs**2 / 2] * 3 + [dt_secs] * 3)
