@@ -147,8 +147,8 @@ def crossed_tracks_log_likelihood(
     llr, partner = np.zeros(N), np.full(N, -1, dtype=np.int64)
     if N < 2 or probe.size == 0:
         return llr, partner
-    s2 = sigma_d_px**2
-    d_pm = epipolar_distances(F, held_a[probe], held_b) ** 2 / s2  # (P, N): probe's a with m's b
+    lines = _EpipolarLines(F, held_a, held_b, 1.0 / sigma_d_px)
+    d_pm = np.square(lines.dense(probe))  # (P, N): probe's a with m's b
     p, m = np.nonzero(d_pm < gate2)
     n = probe[p]
     other = n != m
@@ -156,13 +156,12 @@ def crossed_tracks_log_likelihood(
     if n.size == 0:
         return llr, partner
     # the other exchanged pair, m's a with the probe's b, only where the first one gates
-    d_mp = _epipolar_rowwise(F, held_a[m], held_b[n]) ** 2 / s2
+    d_mp = np.square(lines.rowwise(m, n))
     both = d_mp < gate2
     p, m, n, d_mp = p[both], m[both], n[both], d_mp[both]
     if n.size == 0:
         return llr, partner
-    # every held pair's own costs at once: one call on N rows beats gathers of the candidates
-    d_own = _epipolar_rowwise(F, held_a, held_b) ** 2 / s2
+    d_own = np.square(lines.own())  # every held pair's own cost at once
     gain = 0.5 * (d_own[n] + d_own[m] - d_pm[p, m] - d_mp)
     if size_cost is not None:
         own = own_size_cost(np.arange(N))
@@ -200,6 +199,34 @@ def crossed_tracks_log_likelihood(
 def cusum(score: np.ndarray, llr: np.ndarray, found: np.ndarray) -> np.ndarray:
     """Page's CUSUM step: ``max(0, S + ℓ - k)`` where a swap was found, ``max(0, S - k)`` elsewhere."""
     return np.maximum(0.0, score + np.where(found, llr, 0.0) - SWAP_DRIFT)
+
+
+class _EpipolarLines:
+    """Epipolar lines (and their inverse norms) of two point sets ``pa (N, 2)`` in view a
+    and ``pb (M, 2)`` in view b, computed once for many distance queries. Distances are the
+    symmetric ones of ``geometry.epipolar.epipolar_distances`` times ``scale``."""
+
+    def __init__(self, F: np.ndarray, pa: np.ndarray, pb: np.ndarray, scale: float = 1.0) -> None:
+        self.pb = pb
+        self.l_b = pa @ F[:, :2].T + F[:, 2]  # (N, 3) lines in b of the points of a
+        l_a = pb @ F[:2, :] + F[2, :]  # (M, 3) lines in a of the points of b
+        self.inv_b = (0.5 * scale) / np.maximum(np.hypot(self.l_b[:, 0], self.l_b[:, 1]), 1e-12)
+        self.inv_a = (0.5 * scale) / np.maximum(np.hypot(l_a[:, 0], l_a[:, 1]), 1e-12)
+
+    def dense(self, n: np.ndarray) -> np.ndarray:
+        """(K, M) distances of ``pa[n]`` to every point of b."""
+        l_b = self.l_b[n]
+        return np.abs(l_b[:, :2] @ self.pb.T + l_b[:, 2:3]) * (self.inv_b[n][:, None] + self.inv_a)
+
+    def rowwise(self, n: np.ndarray, m: np.ndarray) -> np.ndarray:
+        """(K,) distances of the pairs ``(pa[n[k]], pb[m[k]])``."""
+        l_b, pb = self.l_b[n], self.pb[m]
+        return np.abs(l_b[:, 0] * pb[:, 0] + l_b[:, 1] * pb[:, 1] + l_b[:, 2]) * (self.inv_b[n] + self.inv_a[m])
+
+    def own(self) -> np.ndarray:
+        """(N,) distances of the pairs ``(pa[k], pb[k])`` (N == M)."""
+        l_b, pb = self.l_b, self.pb
+        return np.abs(l_b[:, 0] * pb[:, 0] + l_b[:, 1] * pb[:, 1] + l_b[:, 2]) * (self.inv_b + self.inv_a)
 
 
 def _epipolar_rowwise(F: np.ndarray, pa: np.ndarray, pb: np.ndarray) -> np.ndarray:

@@ -290,14 +290,18 @@ class LeftoverMatcher:
         za = X @ self._cameras[a].R[2] + self._cameras[a].t[2]
         zb = X @ self._cameras[b].R[2] + self._cameras[b].t[2]
         known = (size_a > 0) & (size_b > 0)
+        if known.all():  # the usual case: no gathers
+            return self._size_mismatch2(size_a, size_b, za, zb)
         out = np.zeros(X.shape[0])
-        if not np.any(known):
-            return out
-        sa, sb = size_a[known], size_b[known]
-        mismatch = np.log(sa / sb) - np.log(zb[known] / za[known])
-        var = 2 * self._size_sigma**2 + 1.0 / sa**2 + 1.0 / sb**2
-        out[known] = mismatch**2 / var
+        if known.any():
+            out[known] = self._size_mismatch2(size_a[known], size_b[known], za[known], zb[known])
         return out
+
+    def _size_mismatch2(self, sa: np.ndarray, sb: np.ndarray, za: np.ndarray, zb: np.ndarray) -> np.ndarray:
+        """``(ln(sa/sb) - ln(zb/za))² / var`` for known sizes (px) and depths (m)."""
+        mismatch = np.log((sa * za) / (sb * zb))
+        var = (2 * self._size_sigma**2) + 1.0 / (sa * sa) + 1.0 / (sb * sb)
+        return mismatch * mismatch / var
 
     def _admissible(self, X: np.ndarray, views: Sequence[int]) -> np.ndarray:
         ok = np.all(np.isfinite(X), axis=1)

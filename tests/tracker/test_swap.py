@@ -162,3 +162,19 @@ def test_without_the_swap_test_the_ghost_persists(monkeypatch):
     results = _run(frames)
     ghost = int(results[0].track_ids[0])
     assert ghost in results[-1].track_ids[results[-1].reported()].tolist()
+
+
+def test_shared_epipolar_lines_give_the_geometry_distances():
+    from tracker.swap import _EpipolarLines
+
+    rig = parallel_stereo_rig(baseline_m=0.5, focal_px=900.0, width=1280, height=720)
+    a, b = rig.cameras
+    F = fundamental_matrix(a, b)
+    rng = np.random.default_rng(2)
+    pa, pb = rng.uniform(0, 1000, (7, 2)), rng.uniform(0, 1000, (7, 2))
+    D = epipolar_distances(F, pa, pb)
+    lines = _EpipolarLines(F, pa, pb, scale=0.5)
+    n, m = np.array([0, 3, 3, 6]), np.array([1, 1, 5, 0])
+    np.testing.assert_allclose(lines.dense(n), 0.5 * D[n], rtol=1e-12)
+    np.testing.assert_allclose(lines.rowwise(n, m), 0.5 * D[n, m], rtol=1e-12)
+    np.testing.assert_allclose(lines.own(), 0.5 * np.diag(D), rtol=1e-12)
