@@ -189,7 +189,9 @@ def gate_pairs_mahalanobis(
     else:
         ti, di = _box_candidates(predicted_px, gate_radius_px, detections_px, row_group, col_group)
     nu = detections_px[di] - predicted_px[ti]
-    d2 = np.einsum("ki,kij,kj->k", nu, S_inv[ti], nu)
+    s = S_inv.reshape(-1, 4)[ti]  # (K, 4): S⁻¹ of each candidate's row, flattened
+    du, dv = nu[:, 0], nu[:, 1]
+    d2 = du * (s[:, 0] * du + (s[:, 1] + s[:, 2]) * dv) + s[:, 3] * (dv * dv)  # ν' S⁻¹ ν
     ok = d2 < gate_chi2
     return ti[ok], di[ok], d2[ok]
 
@@ -201,11 +203,15 @@ def _box_candidates(predicted_px, radius, detections_px, row_group, col_group):
     reaches into another): detections sorted by u, each row's u-interval found by binary
     search, then the v test on the few inside — O((R + C) log C + candidates), exact.
     """
-    rows = np.flatnonzero(np.isfinite(radius))
+    finite = np.isfinite(radius)
     e = np.zeros(0, dtype=np.int64)
+    if finite.all():  # the usual case: no gathers
+        rows, pred, r = np.arange(radius.size), predicted_px, radius
+    else:
+        rows = np.flatnonzero(finite)
+        pred, r = predicted_px[rows], radius[rows]
     if rows.size == 0 or detections_px.shape[0] == 0:
         return e, e.copy()
-    pred, r = predicted_px[rows], radius[rows]
     span = 4.0 * (np.abs(detections_px[:, 0]).max() + np.abs(pred[:, 0]).max() + r.max()) + 1.0
     det_u = detections_px[:, 0] + col_group * span
     order = np.argsort(det_u, kind="stable")
