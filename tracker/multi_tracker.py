@@ -91,6 +91,7 @@ class MultiDroneTracker:
         self._accel_input = self._adaptive and cfg.accel_tau_s > 0
         self._turn_input = self._accel_input and cfg.turn_tau_s > 0
         self._dt = 0.0
+        self._level_cache: tuple[TrackTable | None, np.ndarray] = (None, np.zeros(0))
         self._restore_seen: dict[int, tuple] = {}  # track ID -> (time, point, covariance) of a lost view's candidate
         self._tracks = TrackTable.empty(cfg.n_models)
         self._dormant = TrackTable.empty(cfg.n_models)  # retired confirmed tracks
@@ -175,10 +176,16 @@ class MultiDroneTracker:
         return np.sqrt(self._level_variance(tracks))
 
     def _level_variance(self, tracks: TrackTable) -> np.ndarray:
-        """(N,) white-acceleration variance (m²/s⁴) of each track's next prediction."""
+        """(N,) white-acceleration variance (m²/s⁴) of each track's next prediction (kept for
+        the next frame's prediction while the table is unchanged; read-only)."""
+        cached_for, sigma2 = self._level_cache
+        if cached_for is tracks:
+            return sigma2
         sigma2 = np.square(_prediction_scale(tracks) * self.config.accel_std_mps2)
         if self._accel_input:
             sigma2 += tracks.accel_in_var
+        sigma2.setflags(write=False)
+        self._level_cache = (tracks, sigma2)
         return sigma2
 
     # ------------------------------------------------------------------ steps
@@ -711,9 +718,10 @@ class MultiDroneTracker:
 
     def _implausible(self, tr: TrackTable) -> np.ndarray:
         """(N,) tracks moving faster than a drone can, or gone beyond the admissible range."""
-        v = tr.x[:, 3:6]
-        d = tr.x[:, :3] - self._matcher.centre
-        return ((v * v).sum(axis=1) > self.config.max_speed_mps**2) | ((d * d).sum(axis=1) > self.config.max_range_m**2)
+        c = self._matcher.centre
+        sq = np.square(tr.x) @ _POS_VEL_NORMS  # (N, 2): |p|², |v|²
+        range2 = sq[:, 0] - 2.0 * (tr.x[:, :3] @ c) + float(c @ c)  # |p - c|²
+        return (sq[:, 1] > self.config.max_speed_mps**2) | (range2 > self.config.max_range_m**2)
 
     def _retire_stale(self, frame: int, t: float, events: list[TrackEvent]) -> None:
         """Retire tracks unobserved for longer than their coast limit *before* association, so
@@ -1188,6 +1196,7 @@ def _pixel_noise(m: int, sigma_px: float) -> np.ndarray:
 _VV_ENTRIES = np.array([21, 28, 35, 22])
 _VH_ENTRIES = np.array([21, 28])
 _TRACE_OF_ENTRIES = np.array([1.0, 1.0, 1.0, 0.0])
+_POS_VEL_NORMS = np.repeat(np.eye(2), 3, axis=0)  # (6, 2): squared state -> |p|², |v|²
 _HALF_PAIR = np.array([0.5, 0.5])
 #: Columns of a track's motion estimates, which a restart forgets.
 _MOTION_COLUMNS = ("accel_mps2", "accel_var", "accel_in_mps2", "accel_in_var", "turn_info", "turn_moment", "turn_rate")
