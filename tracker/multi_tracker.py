@@ -425,12 +425,18 @@ class MultiDroneTracker:
             fed = stereo.astype(np.float64)
             sample = (v - prior.x[:, 3:]) * (1.0 / dt) + prior.accel_in_mps2  # this frame's a, m/s²
             # P⁻_vv - P⁺_vv entries (xx, yy, zz, xy) in one gather of the flattened covariances
-            dPv = prior.P.reshape(-1, 36)[:, _VV_ENTRIES] - tr.P.reshape(-1, 36)[:, _VV_ENTRIES]
+            Pv = prior.P.reshape(-1, 36)[:, _VV_ENTRIES]
+            dPv = Pv - tr.P.reshape(-1, 36)[:, _VV_ENTRIES]
             noise = np.maximum(dPv @ _TRACE_OF_ENTRIES, 0.0) * ((((1.0 - lam) / dt) ** 2) * fed)
             if turn:
                 fade = math.exp(-dt / cfg.turn_tau_s)
-                # h from the predicted velocity: the updated one holds this very correction
-                d_info, d_moment = turn_rate_evidence(prior.x[:, 3:], sample, dPv[:, 0], dPv[:, 1], dPv[:, 3],
+                # h from the predicted velocity (the updated one holds this very correction); its
+                # error makes ω h err by ω (ẑ × δv): that covariance, ω² R₉₀ P⁻_vv R₉₀', adds to
+                # the sample's (errors in variables), or a poorly known range velocity would
+                # feed a spurious turn through the well-measured cross-range direction
+                wv = (dt * dt) * (tr.turn_rate * tr.turn_rate)
+                d_info, d_moment = turn_rate_evidence(prior.x[:, 3:], sample, dPv[:, 0] + wv * Pv[:, 1],
+                                                      dPv[:, 1] + wv * Pv[:, 0], dPv[:, 3] - wv * Pv[:, 3],
                                                       scale=dt * dt)
                 info = info * fade + d_info * fed
                 moment = moment * fade + d_moment * fed
@@ -1238,3 +1244,4 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 def _popcount(values: np.ndarray) -> np.ndarray:
     return np.bitwise_count(values)
+
