@@ -398,8 +398,9 @@ class MultiDroneTracker:
         ``C = (P⁻_vv - P⁺_vv) / dt²``. A stereo update feeds
 
         * the turn rate (``turn_tau_s > 0``): the evidence ``(hᵀC⁻¹h, hᵀC⁻¹a)``,
-          ``h = ẑ × v`` (the predicted ``v``: the updated one holds this very correction), is
-          added to sums faded by ``exp(-dt / turn_tau_s)``; the shrunk rate
+          ``h = ẑ × v`` (the predicted ``v``: the updated one holds this very correction; ``C``
+          then also counts that velocity's error, ``ω² (ẑ×) P⁻_vv (ẑ×)'``), is added to sums
+          faded by ``exp(-dt / turn_tau_s)``; the shrunk rate
           ``ω`` is their weighted least-squares solution (``motion.turn_rate_evidence``);
         * the rest of the acceleration, ``a - ω_in h`` (``ω_in`` the rate of the last input):
           an exponential average of time constant ``accel_tau_s``, ``m ← λ m + (1 - λ) a``,
@@ -1244,4 +1245,3 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 def _popcount(values: np.ndarray) -> np.ndarray:
     return np.bitwise_count(values)
-
