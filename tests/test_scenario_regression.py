@@ -73,3 +73,13 @@ def test_swarm50_turn_rate_lowers_the_position_error() -> None:
     _, off = _run("swarm-50", 3, config={"turn_tau_s": 0.0}, duration_s=10.0, pixel_sigma_px=0.5)
     assert on.position_rmse_m <= 0.9 * off.position_rmse_m
     assert on.num_switches <= off.num_switches and on.mota >= off.mota - 0.002
+
+
+def test_swarm50_merged_blob_keeps_identities() -> None:
+    # Seed 5: two drones at 35 and 46 m merge into one blob in the right image for a second
+    # while one of them also misses its left detection; the split-view merge and then the
+    # pairing-swap test remove their tracks as ghosts. Removed confirmed tracks stay
+    # re-acquirable and the new tracks on their detections take their IDs back: 0 ID
+    # switches (3 before).
+    _, ev = _run("swarm-50", 5, pixel_sigma_px=0.5)
+    assert ev.num_switches <= 1 and ev.mota >= 0.99

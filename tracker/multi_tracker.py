@@ -92,6 +92,7 @@ class MultiDroneTracker:
         self._turn_input = self._accel_input and cfg.turn_tau_s > 0
         self._dt = 0.0
         self._level_cache: tuple[TrackTable | None, np.ndarray] = (None, np.zeros(0))
+        self._heir_of: dict[int, int] = {}  # new track ID -> ID of the ghost it replaced (``_ghost_heirs``)
         self._restore_seen: dict[int, tuple] = {}  # track ID -> (time, point, covariance) of a lost view's candidate
         self._tracks = TrackTable.empty(cfg.n_models)
         self._dormant = TrackTable.empty(cfg.n_models)  # retired confirmed tracks
@@ -661,8 +662,8 @@ class MultiDroneTracker:
         for r, (a, b) in zip(rows, merge.pairs):
             masks[r] = (1 << a) | (1 << b)
         for d in np.flatnonzero(merge.delete):
-            events.append(TrackEvent(t, frame, int(self._tracks.ids[d]), "deleted",
-                                     f"split view: its detection pairs with track {int(self._tracks.ids[merge.partner[d]])}'s"))
+            why = f"split view: its detection pairs with track {int(self._tracks.ids[merge.partner[d]])}'s"
+            events.append(self._removal_event(d, why, t, frame))
         return masks
 
     def _lifecycle(self, frame: int, t: float, masks: np.ndarray, force_delete: np.ndarray) -> list[TrackEvent]:
@@ -694,6 +695,7 @@ class MultiDroneTracker:
             status[confirmed_like & updated] = _CONFIRMED
             status[confirmed_like & ~updated] = _COASTING
             retire = confirmed_like & (since > cfg.max_coast_secs) & ~force_delete
+        shelve = force_delete & ~tentative  # confirmed tracks a split-view merge removes stay re-acquirable
         implausible = ~force_delete & self._implausible(tr)
         if implausible.any():
             for i in np.flatnonzero(implausible):
@@ -714,6 +716,8 @@ class MultiDroneTracker:
                       last_views=masks if every else np.where(updated, masks, tr.last_views))
         if not every and retire.any():
             self._retire(tr.select(retire), t, frame, events)
+        if shelve.any():
+            self._shelve(tr.select(shelve), t)
         alive = ~(drop_tentative | retire | force_delete)
         self._alive_rows = alive.nonzero()[0]
         self._tracks = tr if alive.all() else tr.select(alive)
@@ -750,6 +754,44 @@ class MultiDroneTracker:
             self._retire(tr.select(stale_confirmed), t, frame, events)
         self._tracks = tr.select(~(stale_confirmed | stale_tentative))
 
+    def _ghost_heirs(self, positions: np.ndarray, owners: np.ndarray, removed: np.ndarray) -> dict[int, int]:
+        """{new pair k: ID} of the confirmed tracks removed as ghosts whose detections the new
+        pairs ``positions (n, 3)`` take (``owners (n, V)``: their rows, -1 none). A shared
+        detection links a ghost to a new pair; the links are resolved one to one by least total
+        distance: when a crossed pairing is undone, each drone's new track takes the ID of the
+        ghost nearer to it (a ghost's range is off, but less so towards its own drone)."""
+        tr = self._tracks
+        k, v = np.nonzero(owners >= 0)
+        if k.size == 0:
+            return {}
+        rows = owners[k, v]
+        ok = removed[rows] & (tr.status[rows] != _TENTATIVE)
+        k, rows = k[ok], rows[ok]
+        if k.size == 0:
+            return {}
+        dist = np.linalg.norm(positions[k] - tr.x[rows, :3], axis=1)
+        mk, mr = assign(k, rows, dist, miss_cost=float(dist.max()) + 1.0)  # a shared detection is the link
+        return {int(a): int(tr.ids[b]) for a, b in zip(mk, mr)}
+
+    def _removal_event(self, row: int, why: str, t: float, frame: int) -> TrackEvent:
+        """The event of a track removed as a ghost (split view, pairing swap): a confirmed one
+        is ``lost`` and stays re-acquirable (see ``_shelve``), a tentative one is ``deleted``."""
+        tid = int(self._tracks.ids[row])
+        if self._tracks.status[row] != _TENTATIVE and self.config.reacquire_secs > 0:
+            return TrackEvent(t, frame, tid, "lost", f"{why}; re-acquirable for {self.config.reacquire_secs:g} s")
+        return TrackEvent(t, frame, tid, "deleted", why)
+
+    def _shelve(self, removed: TrackTable, t: float) -> None:
+        """Keep confirmed tracks removed as ghosts re-acquirable, as if retired now.
+
+        A merged blob or a crossing can make a real drone's track look like a ghost for a
+        frame; its drone then gets a new track, which takes the old ID back when it is where
+        the old track could have gone (``_reacquire``). A true ghost sits where no drone is,
+        so nothing re-acquires it and it expires with the other dormant tracks."""
+        if self.config.reacquire_secs > 0 and len(removed):
+            self._dormant = self._dormant.concat(removed)
+            self._dormant_state_s = np.concatenate([self._dormant_state_s, np.full(len(removed), t)])
+
     def _retire(self, retired: TrackTable, t: float, frame: int, events: list[TrackEvent]) -> None:
         for i in range(len(retired)):
             events.append(TrackEvent(t, frame, int(retired.ids[i]), "lost",
@@ -772,11 +814,16 @@ class MultiDroneTracker:
             events.append(TrackEvent(t, frame, int(self._dormant.ids[i]), "deleted", "not re-acquired"))
         self._dormant = self._dormant.select(~expired)
         self._dormant_state_s = self._dormant_state_s[~expired]
+        if self._heir_of:  # heirs of IDs that are gone no longer inherit anything
+            alive = set(self._dormant.ids.tolist())
+            self._heir_of = {k: v for k, v in self._heir_of.items() if v in alive}
 
     def _confirm(self, rows: np.ndarray, t: float, frame: int) -> list[TrackEvent]:
         """Confirm tentative tracks; hand a retired track's ID to one that continues it."""
         events = []
-        reacquired = self._reacquire(rows, t)
+        reacquired = self._reclaim_heirs(rows)
+        rest = np.array([r for r in rows if int(r) not in reacquired], dtype=np.int64)
+        reacquired.update(self._reacquire(rest, t))
         taken_over, coasting_rows = self._take_over_coasting(np.array([r for r in rows if int(r) not in reacquired],
                                                                       dtype=np.int64), t)
         reacquired.update(taken_over)
@@ -821,9 +868,26 @@ class MultiDroneTracker:
         mr, mc = assign(r, c, d2[r, c], miss_cost=self._gate6)
         return {int(rows[a]): int(tr.ids[coasting[b]]) for a, b in zip(mr, mc)}, coasting[mc]
 
+    def _reclaim_heirs(self, rows: np.ndarray) -> dict[int, int]:
+        """{row: old ID} for newly confirmed tracks born as heirs of a removed ghost (see
+        ``_ghost_heirs``) whose ID is still dormant; those dormant entries are used up."""
+        if not self._heir_of or rows.size == 0:
+            return {}
+        dm_ids = self._dormant.ids
+        out = {}
+        for r in rows:
+            old = self._heir_of.pop(int(self._tracks.ids[r]), None)
+            if old is not None and (dm_ids == old).any() and old not in out.values():
+                out[int(r)] = old
+        if out:
+            keep = ~np.isin(dm_ids, list(out.values()))
+            self._dormant = self._dormant.select(keep)
+            self._dormant_state_s = self._dormant_state_s[keep]
+        return out
+
     def _reacquire(self, rows: np.ndarray, t: float) -> dict[int, int]:
         dm = self._dormant
-        if len(dm) == 0:
+        if len(dm) == 0 or rows.size == 0:
             return {}
         x_d, P_d = np.empty_like(dm.x), np.empty_like(dm.P)
         for k in range(len(dm)):  # each dormant track has its own gap
@@ -1018,13 +1082,15 @@ class MultiDroneTracker:
         if not keep.any():
             return cand, 0, removed
         removed[np.unique(owners[keep][owners[keep] >= 0])] = True
+        heirs = self._ghost_heirs(cand.positions_world[keep], owners[keep], removed)
         for r in np.flatnonzero(removed):
             why = ("ghost: its stereo pair is two drones crossed (pairing swap)" if swap_rows is not None and swap_rows[r]
                    else "ghost: two of its views belong to a drone seen by three cameras")
-            events.append(TrackEvent(t, frame, int(self._tracks.ids[r]), "deleted", why))
+            events.append(self._removal_event(r, why, t, frame))
             for a in assignments.values():
                 a[a == self._tracks.ids[r]] = -1
         if removed.any():
+            self._shelve(self._tracks.select(removed & (self._tracks.status != _TENTATIVE)), t)
             self._tracks = self._tracks.select(~removed)
         pos, cov, det = cand.positions_world[keep], cand.covariances[keep], det[keep]
         n = pos.shape[0]
@@ -1044,6 +1110,8 @@ class MultiDroneTracker:
                           turn_rate=np.zeros(n), last_views=np.zeros(n, np.int64),
                           **self._new_models(x, P))
         self._tracks = self._tracks.concat(born)
+        for k, old_id in heirs.items():
+            self._heir_of[int(ids[k])] = old_id
         for k in range(n):
             events.append(TrackEvent(t, frame, int(ids[k]), "born", f"{int((det[k] >= 0).sum())}-view stereo match"))
             for v in np.flatnonzero(det[k] >= 0):

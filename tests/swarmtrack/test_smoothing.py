@@ -52,9 +52,11 @@ def test_smoothed_swarm_is_more_accurate_than_the_causal_filter(swarm_run) -> No
           f"smoothed {e_smooth.position_rmse_m:.4f} m")
     assert e_smooth.position_rmse_m < 0.75 * e_causal.position_rmse_m
     assert e_smooth.num_switches <= e_causal.num_switches
-    # the same rows, in the same order, as the causal table
+    # the same rows as the causal table (which is in the tracker's row order; the smoothed one
+    # is sorted by frame, then track ID: a re-acquired ID can sit after a higher one)
+    order = np.lexsort((causal["track_id"], causal["frame"]))
     for key in ("frame", "track_id", "status"):
-        np.testing.assert_array_equal(smooth[key], causal[key])
+        np.testing.assert_array_equal(smooth[key], causal[key][order])
     assert np.all(np.linalg.eigvalsh(smooth["covariance"]) > 0)
 
 

@@ -147,8 +147,9 @@ def test_a_start_up_ghost_is_replaced_by_the_two_drones():
     frames = _frames()
     results = _run(frames)
     ghost = int(results[0].track_ids[0])
-    deleted = [e for r in results for e in r.events if e.track_id == ghost and e.kind == "deleted"]
-    assert deleted and "pairing swap" in deleted[0].reason and deleted[0].frame < 30
+    # removed as a ghost: "lost" (re-acquirable) if it was confirmed by then, else "deleted"
+    removed = [e for r in results for e in r.events if e.track_id == ghost and e.kind in ("deleted", "lost")]
+    assert removed and "pairing swap" in removed[0].reason and removed[0].frame < 30
     last, pos = results[-1], frames[-1][1]
     confirmed = last.status == int(TrackStatus.CONFIRMED)
     d = np.linalg.norm(last.states[confirmed, None, :3] - pos[None], axis=2)
@@ -178,3 +179,51 @@ def test_shared_epipolar_lines_give_the_geometry_distances():
     np.testing.assert_allclose(lines.dense(n), 0.5 * D[n], rtol=1e-12)
     np.testing.assert_allclose(lines.rowwise(n, m), 0.5 * D[n, m], rtol=1e-12)
     np.testing.assert_allclose(lines.own(), 0.5 * np.diag(D), rtol=1e-12)
+
+
+def test_undoing_a_crossed_pairing_keeps_the_drones_ids():
+    # Two confirmed tracks on A and B get crossed pairings (track states moved onto the two
+    # ghost points, each holding one drone's left detection and the other's right one). The
+    # swap test removes both ghosts and the re-paired detections start new tracks, which take
+    # the ghosts' IDs by least total distance, so the two IDs carry on.
+    from geometry.triangulation import triangulate
+
+    rng = np.random.default_rng(1)
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
+    A2, B2 = np.array([0.0, 12.0, 0.0]), np.array([0.4, 14.0, 0.03])  # ghosts at ~23 m and ~9 m
+    pos = np.stack([A2, B2])
+
+    def frame(k):
+        views = {}
+        for cam in (LEFT, RIGHT):
+            px = cam.project(pos) + rng.normal(0.0, 0.5, (2, 2))
+            views[cam.name] = CameraDetections(px, np.zeros((2, 2)), np.ones(2))
+        return FrameDetections(frame=k, time_s=k / 30, views=views)
+
+    for k in range(8):  # confirmed, and young: crossed pairings are sought in young tracks
+        r = tracker.step(frame(k))
+    ids = {int(i): int(np.argmin(np.linalg.norm(pos - x[:3], axis=1))) for i, x in zip(r.track_ids, r.states)}
+    assert sorted(ids.values()) == [0, 1] and all(r.status == int(TrackStatus.CONFIRMED))
+    proj = np.stack([c.projection for c in RIG.cameras])
+    ghosts = triangulate(proj, np.stack([np.stack([_px(LEFT, [A2])[0], _px(RIGHT, [B2])[0]]),
+                                         np.stack([_px(LEFT, [B2])[0], _px(RIGHT, [A2])[0]])]))
+    x = tracker._tracks.x.copy()
+    row_of_a = next(k for k, i in enumerate(tracker._tracks.ids) if ids[int(i)] == 0)
+    x[row_of_a, :3], x[1 - row_of_a, :3] = ghosts[0], ghosts[1]
+    x[:, 3:] = 0.0
+    tracker._tracks = tracker._tracks.with_(x=x)
+    # the expected heirs: the one-to-one pairing of drones and ghosts of least total distance
+    D = np.linalg.norm(x[:, None, :3] - pos[None], axis=2)  # (ghost row, drone)
+    straight = D[0, 0] + D[1, 1] <= D[0, 1] + D[1, 0]
+    heir_id = {d: int(tracker._tracks.ids[d if straight else 1 - d]) for d in (0, 1)}
+    events = []
+    for k in range(8, 60):
+        r = tracker.step(frame(k))
+        events += r.events
+    assert any(e.kind == "lost" and "pairing swap" in e.reason for e in events)
+    confirmed = r.status == int(TrackStatus.CONFIRMED)
+    assert confirmed.sum() == 2
+    for i, xs in zip(r.track_ids[confirmed], r.states[confirmed]):
+        d = int(np.argmin(np.linalg.norm(pos - xs[:3], axis=1)))
+        assert np.linalg.norm(pos[d] - xs[:3]) < 0.2
+        assert int(i) == heir_id[d]  # the old IDs, one per drone
