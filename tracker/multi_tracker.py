@@ -730,6 +730,10 @@ class MultiDroneTracker:
     def _implausible(self, tr: TrackTable) -> np.ndarray:
         """(N,) tracks moving faster than a drone can, or gone beyond the admissible range."""
         c = self._matcher.centre
+        bound = np.abs(tr.x).max(axis=0, initial=0.0)  # the usual frame: every track far inside both limits
+        if (3.0 * float(bound[3:] @ bound[3:]) <= self.config.max_speed_mps**2
+                and math.sqrt(3.0 * float(bound[:3] @ bound[:3])) + math.sqrt(float(c @ c)) <= self.config.max_range_m):
+            return np.zeros(len(tr), bool)
         sq = np.square(tr.x) @ _POS_VEL_NORMS  # (N, 2): |p|², |v|²
         range2 = sq[:, 0] - 2.0 * (tr.x[:, :3] @ c) + float(c @ c)  # |p - c|²
         return (sq[:, 1] > self.config.max_speed_mps**2) | (range2 > self.config.max_range_m**2)
