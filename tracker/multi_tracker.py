@@ -337,12 +337,13 @@ class MultiDroneTracker:
         cams = got.any(axis=0).nonzero()[0].tolist()
         ideal_by_view = {v: ideal for v, _, ideal in views}
         z = np.zeros((rows.size, 2 * len(cams)))
-        got_rc = got[rows][:, cams]
+        every = rows.size == N  # all tracks updated (the usual frame): no gathers or scatters
+        got_rc = got if every and len(cams) == got.shape[1] else got[rows][:, cams]
         valid = None if got_rc.all() else np.repeat(got_rc, 2, axis=1)  # None: every entry present
         for k, v in enumerate(cams):
-            hit = got[rows, v]
-            z[hit, 2 * k:2 * k + 2] = ideal_by_view[v][track_dets[rows[hit], v]]
-        every = rows.size == N  # all tracks updated (the usual frame): no gathers or scatters
+            hit = got_rc[:, k]
+            held = track_dets[:, v] if every else track_dets[rows, v]
+            z[hit, 2 * k:2 * k + 2] = ideal_by_view[v][held[hit]]
         first = (np.concatenate([projections[v][0] if every else projections[v][0][rows] for v in cams], axis=1),
                  np.concatenate([projections[v][1] if every else projections[v][1][rows] for v in cams], axis=1))
         measure = _stacked_projection([self._cameras[v] for v in cams])
