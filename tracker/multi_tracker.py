@@ -52,6 +52,7 @@ _MANOEUVRE_MPS2 = 19.6  # 2 g: the acceleration a drone may show beyond its moti
 _SPLIT_STREAK_FRAMES = 2  # frames with one view before a track may be merged with another
 _RESTORE_STREAK_FRAMES = 2  # one-view frames before a confirmed track's lost view is sought
 _RESTORE_MANOEUVRE = 0.5  # ... and only while its manoeuvre level is above this share of its top level
+_HEIR_RATIO = 0.5  # a removed ghost's heir must be this much nearer than any other new pair it links to
 _RESTORE_MAX_GAP_SECS = 0.2  # a lost view's candidate must repeat within this time (tracker._restore_stereo)
 _XYZXYZ = np.array([0, 1, 2, 0, 1, 2])  # an acceleration's axis for each state entry
 _SWAP_YOUNG_FRAMES = 15  # tracks this young are probed for a crossed partner (tracker.swap)
@@ -762,9 +763,10 @@ class MultiDroneTracker:
     def _ghost_heirs(self, positions: np.ndarray, owners: np.ndarray, removed: np.ndarray) -> dict[int, int]:
         """{new pair k: ID} of the confirmed tracks removed as ghosts whose detections the new
         pairs ``positions (n, 3)`` take (``owners (n, V)``: their rows, -1 none). A shared
-        detection links a ghost to a new pair; the links are resolved one to one by least total
-        distance: when a crossed pairing is undone, each drone's new track takes the ID of the
-        ghost nearer to it (a ghost's range is off, but less so towards its own drone)."""
+        detection links a ghost to a new pair; the links within ``reacquire_max_dist_m`` are
+        resolved one to one by least total distance, and a ghost keeps its heir only when that
+        one is clearly the nearer: when a crossed pairing is undone soon after it was made, a
+        ghost's state still sits near its own drone, whose new track takes the old ID."""
         tr = self._tracks
         k, v = np.nonzero(owners >= 0)
         if k.size == 0:
@@ -775,8 +777,16 @@ class MultiDroneTracker:
         if k.size == 0:
             return {}
         dist = np.linalg.norm(positions[k] - tr.x[rows, :3], axis=1)
-        mk, mr = assign(k, rows, dist, miss_cost=float(dist.max()) + 1.0)  # a shared detection is the link
-        return {int(a): int(tr.ids[b]) for a, b in zip(mk, mr)}
+        mk, mr = assign(k, rows, dist, miss_cost=self.config.reacquire_max_dist_m)
+        heirs = {}
+        for a, b in zip(mk, mr):
+            # only a clear heir: at least twice nearer than any other new pair the ghost links to
+            # (two drones at one range leave their ghosts about as near to either)
+            mine = dist[(k == a) & (rows == b)].min()
+            others = dist[(rows == b) & (k != a)]
+            if others.size == 0 or mine <= _HEIR_RATIO * others.min():
+                heirs[int(a)] = int(tr.ids[b])
+        return heirs
 
     def _removal_event(self, row: int, why: str, t: float, frame: int) -> TrackEvent:
         """The event of a track removed as a ghost (split view, pairing swap): a confirmed one

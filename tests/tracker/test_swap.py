@@ -181,49 +181,28 @@ def test_shared_epipolar_lines_give_the_geometry_distances():
     np.testing.assert_allclose(lines.own(), 0.5 * np.diag(D), rtol=1e-12)
 
 
-def test_undoing_a_crossed_pairing_keeps_the_drones_ids():
-    # Two confirmed tracks on A and B get crossed pairings (track states moved onto the two
-    # ghost points, each holding one drone's left detection and the other's right one). The
-    # swap test removes both ghosts and the re-paired detections start new tracks, which take
-    # the ghosts' IDs by least total distance, so the two IDs carry on.
-    from geometry.triangulation import triangulate
-
-    rng = np.random.default_rng(1)
+def test_ghost_heirs_take_ids_only_when_near_and_unambiguous():
+    # Two confirmed tracks removed as crossed ghosts; two new pairs take their detections
+    # (each new pair shares one detection with each ghost). A ghost hands its ID to the new
+    # pair it sits clearly nearest to, within the re-acquisition distance; never when the
+    # two are about as near (two drones at one range) or both too far.
+    rng = np.random.default_rng(0)
     tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
-    A2, B2 = np.array([0.0, 12.0, 0.0]), np.array([0.4, 14.0, 0.03])  # ghosts at ~23 m and ~9 m
-    pos = np.stack([A2, B2])
+    for k in range(8):
+        views = {cam.name: CameraDetections(cam.project(np.stack([A, B])) + rng.normal(0, 0.5, (2, 2)),
+                                            np.zeros((2, 2)), np.ones(2)) for cam in (LEFT, RIGHT)}
+        tracker.step(FrameDetections(frame=k, time_s=k / 30, views=views))
+    tr = tracker._tracks
+    assert len(tr) == 2 and np.all(tr.status == int(TrackStatus.CONFIRMED))
+    removed = np.ones(2, bool)
+    owners = np.array([[0, 1], [1, 0]])  # new pair k holds ghost 0's and ghost 1's detections
 
-    def frame(k):
-        views = {}
-        for cam in (LEFT, RIGHT):
-            px = cam.project(pos) + rng.normal(0.0, 0.5, (2, 2))
-            views[cam.name] = CameraDetections(px, np.zeros((2, 2)), np.ones(2))
-        return FrameDetections(frame=k, time_s=k / 30, views=views)
+    def heirs(ghost0, ghost1, new0, new1):
+        tracker._tracks = tr.with_(x=np.concatenate([np.stack([ghost0, ghost1]), np.zeros((2, 3))], axis=1))
+        return tracker._ghost_heirs(np.stack([new0, new1]), owners, removed)
 
-    for k in range(8):  # confirmed, and young: crossed pairings are sought in young tracks
-        r = tracker.step(frame(k))
-    ids = {int(i): int(np.argmin(np.linalg.norm(pos - x[:3], axis=1))) for i, x in zip(r.track_ids, r.states)}
-    assert sorted(ids.values()) == [0, 1] and all(r.status == int(TrackStatus.CONFIRMED))
-    proj = np.stack([c.projection for c in RIG.cameras])
-    ghosts = triangulate(proj, np.stack([np.stack([_px(LEFT, [A2])[0], _px(RIGHT, [B2])[0]]),
-                                         np.stack([_px(LEFT, [B2])[0], _px(RIGHT, [A2])[0]])]))
-    x = tracker._tracks.x.copy()
-    row_of_a = next(k for k, i in enumerate(tracker._tracks.ids) if ids[int(i)] == 0)
-    x[row_of_a, :3], x[1 - row_of_a, :3] = ghosts[0], ghosts[1]
-    x[:, 3:] = 0.0
-    tracker._tracks = tracker._tracks.with_(x=x)
-    # the expected heirs: the one-to-one pairing of drones and ghosts of least total distance
-    D = np.linalg.norm(x[:, None, :3] - pos[None], axis=2)  # (ghost row, drone)
-    straight = D[0, 0] + D[1, 1] <= D[0, 1] + D[1, 0]
-    heir_id = {d: int(tracker._tracks.ids[d if straight else 1 - d]) for d in (0, 1)}
-    events = []
-    for k in range(8, 60):
-        r = tracker.step(frame(k))
-        events += r.events
-    assert any(e.kind == "lost" and "pairing swap" in e.reason for e in events)
-    confirmed = r.status == int(TrackStatus.CONFIRMED)
-    assert confirmed.sum() == 2
-    for i, xs in zip(r.track_ids[confirmed], r.states[confirmed]):
-        d = int(np.argmin(np.linalg.norm(pos - xs[:3], axis=1)))
-        assert np.linalg.norm(pos[d] - xs[:3]) < 0.2
-        assert int(i) == heir_id[d]  # the old IDs, one per drone
+    ids = [int(i) for i in tr.ids]
+    p, q = np.array([0.0, 30.0, 0.0]), np.array([0.0, 40.0, 0.0])
+    assert heirs(p + [0, 0.5, 0], q - [0, 1.0, 0], p, q) == {0: ids[0], 1: ids[1]}  # clear: both IDs carry on
+    assert heirs(p + [0, 0.3, 0], p + [0, 1.1, 0], p, p + [0, 2.0, 0]) == {0: ids[0]}  # ghost 1 is ambiguous
+    assert heirs(p + [0, 5.0, 0], q + [0, 5.0, 0], p, q) == {}  # both too far
