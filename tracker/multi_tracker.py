@@ -150,7 +150,12 @@ class MultiDroneTracker:
             free[holders] = -1  # their detections go back into the pool
         else:
             free = assigned
-        leftovers = self._leftovers(views, free)
+        if free is assigned:  # the usual frame: the leftovers are the detections the map leaves unassigned
+            leftovers: list[np.ndarray | None] = [None] * len(self._cameras)
+            for v, _, _ in views:
+                leftovers[v] = np.flatnonzero(assignments[self._names[v]] < 0)
+        else:
+            leftovers = self._leftovers(views, free)
         contested = [None if idx is None or owner is None else self._owner_of(idx, owner[:, v], assigned[:, v])
                      for v, idx in enumerate(leftovers)]
         candidates, n_new, removed = self._spawn(frame.frame, t, leftovers, contested, views, events, assignments,
@@ -1161,8 +1166,11 @@ class MultiDroneTracker:
 
     def _assignment_map(self, views, track_dets: np.ndarray, ids_assigned: np.ndarray, alive: np.ndarray) -> dict[str, np.ndarray]:
         """Camera name -> track ID per detection (-1: none), with IDs as they stand after lifecycle."""
-        final_ids = np.full(ids_assigned.shape, -1, dtype=np.int64)  # deleted this frame: unassigned
-        final_ids[alive] = self._tracks.ids[: alive.size]  # re-acquisition may have changed some
+        if alive.size == ids_assigned.size:  # nobody deleted this frame
+            final_ids = self._tracks.ids[: alive.size]  # (re-acquisition may have changed some)
+        else:
+            final_ids = np.full(ids_assigned.shape, -1, dtype=np.int64)  # deleted this frame: unassigned
+            final_ids[alive] = self._tracks.ids[: alive.size]
         out = {}
         for v, dets, _ in views:
             a = np.full(len(dets), -1, dtype=np.int64)
