@@ -59,12 +59,14 @@ def position_update(
     innovation: np.ndarray,
     J: np.ndarray,
     R: np.ndarray,
+    noise_var: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`update` for a measurement of position alone, ``H = [J 0]`` with ``J (N, m, 3)``.
 
     Same posterior as ``update(x, P, innovation, [J 0], R)`` (Joseph form included), with
     the products taken over the position block only and the tiny SPD innovation
     covariances inverted in closed form: the per-frame cost of a tracker's update.
+    ``noise_var``: the caller's ``R`` is ``noise_var · I`` (saves a product).
     """
     # Transposes are made contiguous once: numpy's batched matmul is several times slower
     # on a transposed view than on a contiguous operand.
@@ -75,7 +77,8 @@ def position_update(
     K = np.ascontiguousarray(np.swapaxes(KT, -1, -2))
     x_new = x + (innovation[..., None, :] @ KT)[..., 0, :]
     AP = P - K @ HP  # (I - KH) P
-    P_new = AP - (AP[..., :, :3] @ Jt) @ KT + K @ (R @ KT)  # (I - KH) P (I - KH)' + K R K'
+    KRK = (K @ KT) * noise_var if noise_var is not None else K @ (R @ KT)
+    P_new = AP - (AP[..., :, :3] @ Jt) @ KT + KRK  # (I - KH) P (I - KH)' + K R K'
     nis = (innovation * (S_inv @ innovation[..., None])[..., 0]).sum(axis=-1)
     return x_new, symmetrize(P_new), nis
 
@@ -144,7 +147,8 @@ def iterated_update(
     if valid is not None:
         J0 = np.where(valid[..., None], J0, 0.0)
     y0 = _masked(z - h0, valid)
-    x_post, P_post, nis = position_update(x, P, y0, J0, R)
+    noise_var = float(R[0, 0]) if isotropic_noise else None
+    x_post, P_post, nis = position_update(x, P, y0, J0, R, noise_var)
     if iterations <= 1:
         redo = np.zeros(0, np.int64)
     elif isotropic_noise:
@@ -171,7 +175,7 @@ def iterated_update(
                 break
         # y = z - h(x_i) - H (x_pred - x_i): the Gauss-Newton step written as a KF update.
         y = r_i - (J @ (x[redo, :3] - x_i[:, :3])[..., None])[..., 0]
-        x_new, P_new, _ = position_update(x[redo], P[redo], y, J, R[redo] if R.ndim == 3 else R)
+        x_new, P_new, _ = position_update(x[redo], P[redo], y, J, R[redo] if R.ndim == 3 else R, noise_var)
         moved = _relinearise_needed(x_i[:, :3], x_new[:, :3], J, relin_tol)
         x_post[redo], P_post[redo] = x_new, P_new
         redo = redo[moved]

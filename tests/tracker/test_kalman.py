@@ -346,6 +346,10 @@ def test_position_update_equals_the_general_update(m: int) -> None:
     H[..., :3] = J
     for want, got in zip(kalman.update(x, P, y, H, R), kalman.position_update(x, P, y, J, R)):
         np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-9 * np.abs(want).max())
+    # with R = σ² I, the isotropic shortcut gives the same posterior
+    R_iso = np.eye(m) * 0.7
+    for want, got in zip(kalman.update(x, P, y, H, R_iso), kalman.position_update(x, P, y, J, R_iso, 0.7)):
+        np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-9 * np.abs(want).max())
 
 
 @pytest.mark.parametrize("m", [2, 4, 6])
