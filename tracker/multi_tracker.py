@@ -802,12 +802,14 @@ class MultiDroneTracker:
         return TrackEvent(t, frame, tid, "deleted", why)
 
     def _shelve(self, removed: TrackTable, t: float) -> None:
-        """Keep confirmed tracks removed as ghosts re-acquirable, as if retired now.
+        """Keep confirmed tracks re-acquirable (dormant, their states as of ``t``): retired
+        ones, and ones removed as ghosts.
 
         A merged blob or a crossing can make a real drone's track look like a ghost for a
         frame; its drone then gets a new track, which takes the old ID back when it is where
-        the old track could have gone (``_reacquire``). A true ghost sits where no drone is,
-        so nothing re-acquires it and it expires with the other dormant tracks."""
+        the old track could have gone (``_reacquire``) or is its clear heir (``_ghost_heirs``).
+        A true ghost sits where no drone is, so nothing re-acquires it and it expires with
+        the other dormant tracks."""
         if self.config.reacquire_secs > 0 and len(removed):
             self._dormant = self._dormant.concat(removed)
             self._dormant_state_s = np.concatenate([self._dormant_state_s, np.full(len(removed), t)])
@@ -818,8 +820,7 @@ class MultiDroneTracker:
                                      f"unobserved for {self.config.max_coast_secs:g} s; re-acquirable for "
                                      f"{self.config.reacquire_secs:g} s"))
         if self.config.reacquire_secs > 0:
-            self._dormant = self._dormant.concat(retired)
-            self._dormant_state_s = np.concatenate([self._dormant_state_s, np.full(len(retired), t)])
+            self._shelve(retired, t)
         else:
             for i in range(len(retired)):
                 events.append(TrackEvent(t, frame, int(retired.ids[i]), "deleted", "unobserved too long"))

@@ -225,27 +225,35 @@ def test_fixed_process_noise_when_adaptation_is_off():
     assert np.all(tracker._tracks.q_scale == 1.0)
 
 
-def test_a_steady_turn_is_tracked_without_lag_by_the_acceleration_estimate():
-    # A 20 m-range coordinated turn (|a| = 3 m/s²): the running acceleration estimate follows
-    # the centripetal acceleration, and with it fed into the prediction the error is smaller
-    # than with the estimate off.
-    def flight_error(cfg: TrackerConfig) -> tuple[float, np.ndarray]:
-        rng = np.random.default_rng(21)
-        tracker = MultiDroneTracker(RIG, cfg)
-        centre, radius, speed = np.array([0.0, 20.0, 0.0]), 3.0, 3.0
-        w = speed / radius
-        errs, accel = [], None
-        for k in range(240):
-            t = k / 30
-            p = centre + radius * np.array([np.cos(w * t), np.sin(w * t), 0.0])
-            r = tracker.step(_frame(k, t, p[None], rng, sigma=0.5))
-            if t > 3.0 and r.reported().any():
-                errs.append(np.linalg.norm(r.states[r.reported()][0, :3] - p))
-                accel = (tracker._tracks.accel_in_mps2[0], -radius * w * w * np.array([np.cos(w * t), np.sin(w * t), 0.0]))
-        return float(np.sqrt(np.mean(np.square(errs)))), accel
+def _circle_flight(cfg: TrackerConfig, *, range_m: float, radius_m: float, speed_mps: float, frames: int,
+                   settle_s: float, seed: int, probe) -> tuple[float, list]:
+    """A drone circling at ``range_m`` (coordinated turn, σ = 0.5 px): RMS position error after
+    ``settle_s`` and ``probe(tracker, t, w)`` sampled on those frames."""
+    rng = np.random.default_rng(seed)
+    tracker = MultiDroneTracker(RIG, cfg)
+    centre, w = np.array([0.0, range_m, 0.0]), speed_mps / radius_m
+    errs, probes = [], []
+    for k in range(frames):
+        t = k / 30
+        p = centre + radius_m * np.array([np.cos(w * t), np.sin(w * t), 0.0])
+        r = tracker.step(_frame(k, t, p[None], rng, sigma=0.5))
+        if t > settle_s and r.reported().any():
+            errs.append(np.linalg.norm(r.states[r.reported()][0, :3] - p))
+            probes.append(probe(tracker, t, w))
+    return float(np.sqrt(np.mean(np.square(errs)))), probes
 
-    on, (a_est, a_true) = flight_error(TrackerConfig(pixel_sigma_px=0.5))
-    off, _ = flight_error(TrackerConfig(pixel_sigma_px=0.5, accel_tau_s=0.0))
+
+def test_a_steady_turn_is_tracked_without_lag_by_the_acceleration_estimate():
+    # A 20 m-range coordinated turn (|a| = 3 m/s²): the acceleration input follows the
+    # centripetal acceleration, and with it fed into the prediction the error is smaller
+    # than with the estimate off.
+    def accel(tracker, t, w):  # (estimate, truth)
+        return tracker._tracks.accel_in_mps2[0].copy(), -3.0 * w * w * np.array([np.cos(w * t), np.sin(w * t), 0.0])
+
+    kw = dict(range_m=20.0, radius_m=3.0, speed_mps=3.0, frames=240, settle_s=3.0, seed=21, probe=accel)
+    on, probes = _circle_flight(TrackerConfig(pixel_sigma_px=0.5), **kw)
+    off, _ = _circle_flight(TrackerConfig(pixel_sigma_px=0.5, accel_tau_s=0.0), **kw)
+    a_est, a_true = probes[-1]
     assert np.linalg.norm(a_est - a_true) < 0.4 * np.linalg.norm(a_true)
     assert on < off
 
@@ -255,24 +263,13 @@ def test_a_far_turn_is_predicted_by_its_turn_rate():
     # acceleration samples along the line of sight are mostly noise, but the turn rate is read
     # off the cross-range motion and the input turns with the velocity. The estimated rate
     # matches the truth, and the error is smaller than with the turn rate off.
-    def flight(cfg: TrackerConfig) -> tuple[float, float]:
-        rng = np.random.default_rng(17)
-        tracker = MultiDroneTracker(RIG, cfg)
-        centre, radius, speed = np.array([0.0, 30.0, 0.0]), 6.0, 4.0
-        w = speed / radius
-        errs, rates = [], []
-        for k in range(360):
-            t = k / 30
-            p = centre + radius * np.array([np.cos(w * t), np.sin(w * t), 0.0])
-            r = tracker.step(_frame(k, t, p[None], rng, sigma=0.5))
-            if t > 4.0 and r.reported().any():
-                errs.append(np.linalg.norm(r.states[r.reported()][0, :3] - p))
-                rates.append(float(tracker._tracks.turn_rate[0]) / w)
-        return float(np.sqrt(np.mean(np.square(errs)))), float(np.median(rates))
+    def rate(tracker, t, w):
+        return float(tracker._tracks.turn_rate[0]) / w
 
-    on, rate = flight(TrackerConfig(pixel_sigma_px=0.5))
-    off, rate_off = flight(TrackerConfig(pixel_sigma_px=0.5, turn_tau_s=0.0))
-    assert rate == pytest.approx(1.0, abs=0.15) and rate_off == 0.0
+    kw = dict(range_m=30.0, radius_m=6.0, speed_mps=4.0, frames=360, settle_s=4.0, seed=17, probe=rate)
+    on, rates = _circle_flight(TrackerConfig(pixel_sigma_px=0.5), **kw)
+    off, rates_off = _circle_flight(TrackerConfig(pixel_sigma_px=0.5, turn_tau_s=0.0), **kw)
+    assert np.median(rates) == pytest.approx(1.0, abs=0.15) and np.median(rates_off) == 0.0
     assert on < 0.85 * off
 
 
