@@ -162,8 +162,9 @@ def gate_pairs_mahalanobis(
     ----------
     predicted_px : (T, 2) predicted measurement per row (pixels).
     S_inv : (T, 2, 2) inverse innovation covariance per row (1/px²).
-    gate_radius_px : (T,) Euclidean radius that contains each row's gate ellipse
-        (``sqrt(gate_chi2 · λmax(S))``); rows with a non-finite radius are excluded.
+    gate_radius_px : (T,) half-size of a square box around each row's prediction that holds
+        its gate ellipse (``sqrt(gate_chi2 · max(S_uu, S_vv))`` is the tightest); rows with a
+        non-finite radius are excluded.
     detections_px : (D, 2) detections (pixels), finite.
     row_group, col_group : optional (T,) and (D,) integer labels (e.g. the camera): only
         pairs of equal label are candidates, so several images are gated in one call.
@@ -178,13 +179,13 @@ def gate_pairs_mahalanobis(
     if T == 0 or D == 0:
         e = np.zeros(0, dtype=np.int64)
         return e, e.copy(), np.zeros(0)
-    if row_group is None:
-        row_group, col_group = np.zeros(T, np.int64), np.zeros(D, np.int64)
     if T * D <= _DENSE_LIMIT:
         # the gate box |du|, |dv| <= radius over the whole small matrix (a NaN radius fails it)
         r = np.where(gate_radius_px < np.inf, gate_radius_px, np.nan)[:, None]
         near = (np.abs(detections_px[None, :, 0] - predicted_px[:, None, 0]) <= r) \
-            & (np.abs(detections_px[None, :, 1] - predicted_px[:, None, 1]) <= r) & (row_group[:, None] == col_group[None, :])
+            & (np.abs(detections_px[None, :, 1] - predicted_px[:, None, 1]) <= r)
+        if row_group is not None:
+            near &= row_group[:, None] == col_group[None, :]
         ti, di = near.nonzero()
     else:
         ti, di = _box_candidates(predicted_px, gate_radius_px, detections_px, row_group, col_group)
@@ -212,11 +213,14 @@ def _box_candidates(predicted_px, radius, detections_px, row_group, col_group):
         pred, r = predicted_px[rows], radius[rows]
     if rows.size == 0 or detections_px.shape[0] == 0:
         return e, e.copy()
-    span = 4.0 * (np.abs(detections_px[:, 0]).max() + np.abs(pred[:, 0]).max() + r.max()) + 1.0
-    det_u = detections_px[:, 0] + col_group * span
+    if row_group is None:  # one group (or the caller separated the groups along u already)
+        det_u, centre = detections_px[:, 0], pred[:, 0]
+    else:
+        span = 4.0 * (np.abs(detections_px[:, 0]).max() + np.abs(pred[:, 0]).max() + r.max()) + 1.0
+        det_u = detections_px[:, 0] + col_group * span
+        centre = pred[:, 0] + row_group[rows] * span
     order = np.argsort(det_u, kind="stable")
     u_sorted = det_u[order]
-    centre = pred[:, 0] + row_group[rows] * span
     lo = np.searchsorted(u_sorted, centre - r, side="left")
     counts = np.searchsorted(u_sorted, centre + r, side="right") - lo
     total = int(counts.sum())

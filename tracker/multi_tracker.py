@@ -139,9 +139,9 @@ class MultiDroneTracker:
         swapping = self._swap_suspects(assigned, views, alive)
         holders |= swapping
         swap_rows = owner = None
-        if holders.any():
-            owner = np.full(assigned.shape, -1, dtype=np.int64)  # post-lifecycle row holding a contested detection
-            post_row = np.full(assigned.shape[0], -1, dtype=np.int64)
+        if _any(holders):
+            owner = _full(assigned.shape, -1, dtype=np.int64)  # post-lifecycle row holding a contested detection
+            post_row = _full(assigned.shape[0], -1, dtype=np.int64)
             post_row[alive] = np.arange(alive.size)
             owner[holders] = post_row[holders][:, None]
             swap_rows = np.zeros(alive.size, bool)
@@ -153,16 +153,16 @@ class MultiDroneTracker:
         if free is assigned:  # the usual frame: the leftovers are the detections the map leaves unassigned
             leftovers: list[np.ndarray | None] = [None] * len(self._cameras)
             for v, _, _ in views:
-                leftovers[v] = np.flatnonzero(assignments[self._names[v]] < 0)
+                leftovers[v] = _indices(assignments[self._names[v]] < 0)
         else:
             leftovers = self._leftovers(views, free)
         contested = [None if idx is None or owner is None else self._owner_of(idx, owner[:, v], assigned[:, v])
                      for v, idx in enumerate(leftovers)]
         candidates, n_new, removed = self._spawn(frame.frame, t, leftovers, contested, views, events, assignments,
                                                  swap_rows)
-        if n_new or not all_alive or removed.any():
+        if n_new or not all_alive or _any(removed):
             keep_rows = ~removed
-            nis = np.concatenate([nis[alive][keep_rows], np.full(n_new, np.nan)])
+            nis = np.concatenate([nis[alive][keep_rows], _full(n_new, np.nan)])
             nis_dof = np.concatenate([nis_dof[alive][keep_rows], np.zeros(n_new, np.int64)])
             masks = np.concatenate([masks[alive][keep_rows], np.zeros(n_new, np.int64)])
         measurements = self._measurements(views, assigned, candidates) if self._report_measurements else np.zeros((0, 3))
@@ -255,7 +255,7 @@ class MultiDroneTracker:
         predicted ideal pixels, Jacobians and in-image flags ``{view: ((N, 2), (N, 2, 3), (N,))}``."""
         tr = self._tracks
         N = len(tr)
-        track_dets = np.full((N, len(self._cameras)), -1, dtype=np.int64)
+        track_dets = _full((N, len(self._cameras)), -1, dtype=np.int64)
         projections: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._merged_var = None
         if N == 0:
@@ -270,14 +270,14 @@ class MultiDroneTracker:
         uv = uv_v.reshape(-1, 2)
         J_all = J_v.reshape(-1, 2, 3)
         S_all = ((J_v @ P_pos[None]) @ np.ascontiguousarray(np.swapaxes(J_v, -1, -2))).reshape(-1, 2, 2)
-        S_inv, logdet, lam_max = _inverse_2x2(S_all + self._R_px)
+        S_inv, logdet, extent = _gating_inverse_2x2(S_all + self._R_px)
         *_, centre, reach = self._projector.subset(seen_views)
         inside_v = (depth_v > _MIN_DEPTH_M) & (np.abs(uv_v - centre) <= reach).all(axis=-1)
         inside = inside_v.reshape(-1)
         uv_rows, J_rows, inside_rows = list(uv_v), list(J_v), list(inside_v)
         for k, (v, _) in enumerate(seen):
             projections[v] = (uv_rows[k], J_rows[k], inside_rows[k])
-        radius = np.where(inside, np.sqrt(self._gate2 * lam_max), np.nan)
+        radius = np.where(inside, np.sqrt(self._gate2 * extent), np.nan)  # the gate ellipse's box
         dets_px = np.concatenate([ideal for _, ideal in seen])
         det_view = np.repeat(np.arange(len(seen)), [len(ideal) for _, ideal in seen])
         det_offset = [0]
@@ -295,9 +295,7 @@ class MultiDroneTracker:
         miss = 2.0 * self._gate2 + max(float(top), 0.0) + 1.0
         mr, md = assign(ri, di, cost, miss_cost=miss, shape=(uv.shape[0], dets_px.shape[0]))
         view_local = mr // N
-        for k, (v, _) in enumerate(seen):
-            sel = view_local == k
-            track_dets[mr[sel] % N, v] = md[sel] - det_offset[k]
+        track_dets[mr - view_local * N, np.asarray(seen_views)[view_local]] = md - np.asarray(det_offset)[view_local]
         self._merged_var = self._merged_blob_variance(ri, di, mr, md, uv, N, dets_px.shape[0], [v for v, _ in seen])
         return track_dets, projections
 
@@ -312,12 +310,12 @@ class MultiDroneTracker:
         """
         if mr.size == 0 or ri.size == mr.size:
             return None  # no detection was wanted by a track that went without: nothing merged
-        owner = np.full(n_dets, -1, dtype=np.int64)
+        owner = _full(n_dets, -1, dtype=np.int64)
         owner[md] = mr
         got = np.zeros(uv.shape[0], bool)
         got[mr] = True
         contested = (~got[ri]) & (owner[di] >= 0)
-        if not contested.any():
+        if not _any(contested):
             return None
         wanting, own = ri[contested], owner[di[contested]]
         gap = uv[wanting] - uv[own]
@@ -333,7 +331,7 @@ class MultiDroneTracker:
         did not get a detection from are masked out (zero Jacobian rows, zero innovation).
         """
         N = track_dets.shape[0]
-        nis = np.full(N, np.nan)
+        nis = _full(N, np.nan)
         dof = np.zeros(N, np.int64)
         got = track_dets >= 0
         masks = got @ self._view_bits  # bit v set: camera v gave a detection
@@ -342,20 +340,17 @@ class MultiDroneTracker:
             return nis, dof, masks
         cams = got.any(axis=0).nonzero()[0].tolist()
         ideal_by_view = {v: ideal for v, _, ideal in views}
-        z = np.zeros((rows.size, 2 * len(cams)))
         every = rows.size == N  # all tracks updated (the usual frame): no gathers or scatters
         got_rc = got if every and len(cams) == got.shape[1] else got[rows][:, cams]
-        valid = None if got_rc.all() else np.repeat(got_rc, 2, axis=1)  # None: every entry present
-        for k, v in enumerate(cams):
-            hit = got_rc[:, k]
-            held = track_dets[:, v] if every else track_dets[rows, v]
-            z[hit, 2 * k:2 * k + 2] = ideal_by_view[v][held[hit]]
+        valid = None if _all(got_rc) else np.repeat(got_rc, 2, axis=1)  # None: every entry present
+        # (a view a track got nothing from gathers index -1, some detection: ``valid`` masks it)
+        z = np.concatenate([ideal_by_view[v][track_dets[:, v] if every else track_dets[rows, v]] for v in cams], axis=1)
         first = (np.concatenate([projections[v][0] if every else projections[v][0][rows] for v in cams], axis=1),
                  np.concatenate([projections[v][1] if every else projections[v][1][rows] for v in cams], axis=1))
         measure = _stacked_projection([self._cameras[v] for v in cams])
         R = _pixel_noise(2 * len(cams), self.config.pixel_sigma_px)
         extra = self._merged_var[np.ix_(rows, cams)] if self._merged_var is not None else None
-        if extra is not None and (extra > 0).any():
+        if extra is not None and _any(extra > 0):
             R = R + np.repeat(extra, 2, axis=1)[:, :, None] * np.eye(2 * len(cams))
         prior = self._tracks
         if self._imm is not None:
@@ -429,41 +424,54 @@ class MultiDroneTracker:
         if turn:
             info, moment = tr.turn_info, tr.turn_moment
         v = tr.x[:, 3:]
+        P_flat = tr.P.reshape(-1, 36)
+        if turn:
+            h = v[:, 1::-1] * _ROT90  # ẑ × v of the updated velocity, (N, 2): (-v_y, v_x)
         if dt > 0:
             lam = math.exp(-dt / cfg.accel_tau_s)
-            fed = stereo.astype(np.float64)
+            every = _all(stereo)  # the usual frame: every track gets a sample, no masking
+            fed = None if every else stereo.astype(np.float64)
             sample = (v - prior.x[:, 3:]) * (1.0 / dt) + prior.accel_in_mps2  # this frame's a, m/s²
-            # P⁻_vv - P⁺_vv entries (xx, yy, zz, xy) in one gather of the flattened covariances
+            # P⁻_vv - P⁺_vv entries (xx, xy, yy, zz) in one gather of the flattened covariances
             Pv = prior.P.reshape(-1, 36)[:, _VV_ENTRIES]
-            dPv = Pv - tr.P.reshape(-1, 36)[:, _VV_ENTRIES]
-            noise = np.maximum(dPv @ _TRACE_OF_ENTRIES, 0.0) * ((((1.0 - lam) / dt) ** 2) * fed)
+            dPv = Pv - P_flat[:, _VV_ENTRIES]
+            noise = np.maximum(dPv @ _TRACE_OF_ENTRIES, 0.0) * (((1.0 - lam) / dt) ** 2)
+            if not every:
+                noise *= fed
             if turn:
                 fade = math.exp(-dt / cfg.turn_tau_s)
                 # h from the predicted velocity (the updated one holds this very correction); its
-                # error makes ω h err by ω (ẑ × δv): that covariance, ω² R₉₀ P⁻_vv R₉₀', adds to
-                # the sample's (errors in variables), or a poorly known range velocity would
-                # feed a spurious turn through the well-measured cross-range direction
-                wv = (dt * dt) * (tr.turn_rate * tr.turn_rate)
-                d_info, d_moment = turn_rate_evidence(prior.x[:, 3:], sample, dPv[:, 0] + wv * Pv[:, 1],
-                                                      dPv[:, 1] + wv * Pv[:, 0], dPv[:, 3] - wv * Pv[:, 3],
+                # error makes ω h err by ω (ẑ × δv): that covariance, ω² R₉₀ P⁻_vv R₉₀' (the
+                # adjugate of P⁻_vv's horizontal block), adds to the sample's (errors in
+                # variables), or a poorly known range velocity would feed a spurious turn
+                # through the well-measured cross-range direction
+                wv = (tr.turn_rate * tr.turn_rate) * (dt * dt)
+                C = dPv[:, :3] + (wv[:, None] * _ADJUGATE_SIGNS) * Pv[:, 2::-1]  # (xx, xy, yy)
+                d_info, d_moment = turn_rate_evidence(prior.x[:, 3:], sample, C[:, 0], C[:, 2], C[:, 1],
                                                       scale=dt * dt)
-                info = info * fade + d_info * fed
-                moment = moment * fade + d_moment * fed
-                w_in = tr.turn_rate  # the turn input's part of the sample: w_in (ẑ × v)
-                sample[:, 0] += w_in * v[:, 1]
-                sample[:, 1] -= w_in * v[:, 0]
+                if every:
+                    info = info * fade + d_info
+                    moment = moment * fade + d_moment
+                else:
+                    info = info * fade + d_info * fed
+                    moment = moment * fade + d_moment * fed
+                # the turn input's part of the sample, w_in (ẑ × v), is not the rest's
+                sample[:, :2] -= tr.turn_rate[:, None] * h
             # rows without a stereo update get no sample: m only fades, its noise variance is kept
-            m = m * lam + sample * ((1.0 - lam) * fed)[:, None]
-            var = var * (1.0 - (1.0 - lam * lam) * fed) + noise
+            if every:
+                m = m * lam + sample * (1.0 - lam)
+                var = var * (lam * lam) + noise
+            else:
+                m = m * lam + sample * ((1.0 - lam) * fed)[:, None]
+                var = var * (1.0 - (1.0 - lam * lam) * fed) + noise
         a_in, a_var, power = shrunk_acceleration(m, var, with_power=True)
         if turn:
             w, w_var = shrunk_turn_rate(info, moment, cfg.max_turn_rate_radps)
-            a_in[:, 0] -= w * v[:, 1]
-            a_in[:, 1] += w * v[:, 0]
+            a_in[:, :2] += w[:, None] * h
             # error of w (ẑ × v): var(w) |v_h|² + (w² + var(w)) tr P_vhvh, spread over the two horizontal axes
-            vx, vy = v[:, 0], v[:, 1]
-            p_vh = tr.P.reshape(-1, 36)[:, _VH_ENTRIES] @ _HALF_PAIR  # (P_vxvx + P_vyvy) / 2
-            a_var += w_var * (0.5 * (vx * vx + vy * vy)) + (w * w + w_var) * p_vh
+            half_v2 = np.square(v[:, :2]) @ _HALF_PAIR  # |v_h|² / 2
+            p_vh = P_flat[:, _VH_ENTRIES] @ _HALF_PAIR  # (P_vxvx + P_vyvy) / 2
+            a_var += w_var * (half_v2 + p_vh) + (w * w) * p_vh
             self._tracks = tr.with_(accel_mps2=m, accel_var=var, accel_in_mps2=a_in, accel_in_var=a_var,
                                     turn_info=info, turn_moment=moment, turn_rate=w)
         else:
@@ -484,9 +492,9 @@ class MultiDroneTracker:
         # (only after a stereo hit: a track kept alive by one camera has no range to lose)
         confirmed_miss = None if missed is None else \
             missed & (self._tracks.status != _TENTATIVE) & ((self._tracks.hits & 1) == 1)
-        missing = confirmed_miss is not None and bool(confirmed_miss.any())
-        raised = q_floor is not None and bool((q_floor > 1.0).any())
-        if not hot.any() and not missing and not raised and self._tracks.q_scale.max(initial=1.0) <= 1.0:
+        missing = confirmed_miss is not None and _any(confirmed_miss)
+        raised = q_floor is not None and _any(q_floor > 1.0)
+        if not _any(hot) and not missing and not raised and self._tracks.q_scale.max(initial=1.0) <= 1.0:
             return  # all calm: nothing to raise or decay
         every = rows.size == len(self._tracks)  # (then ``missed`` is None: every track was updated)
         q = self._tracks.q_scale if every else self._tracks.q_scale[rows]
@@ -522,7 +530,7 @@ class MultiDroneTracker:
         # A ghost's lost view stays lost; a real drone's miss rarely lasts two frames.
         single = single_now & (streak >= _SPLIT_STREAK_FRAMES)
         merge = _SplitMerge(update_dets=track_dets, rows=[], pairs=[], positions=[], covariances=[],
-                            delete=np.zeros(N, bool), partner=np.full(N, -1))
+                            delete=np.zeros(N, bool), partner=_full(N, -1, np.int64))
         if N < 2 or single.sum() < 2:
             return merge
         ideal_by_view = {v: ideal for v, _, ideal in views}
@@ -530,8 +538,8 @@ class MultiDroneTracker:
         for a, b, F in self._matcher.pairs:
             if a not in projections or b not in projections:
                 continue
-            A = np.flatnonzero(single & got[:, a] & projections[b][2] & ~merge.delete)
-            B = np.flatnonzero(single & got[:, b] & projections[a][2] & ~merge.delete)
+            A = _indices(single & got[:, a] & projections[b][2] & ~merge.delete)
+            B = _indices(single & got[:, b] & projections[a][2] & ~merge.delete)
             if A.size == 0 or B.size == 0:
                 continue
             ia, ib, X, cov = self._matcher.pair_up(a, b, F, ideal_by_view[a][track_dets[A, a]], ideal_by_view[b][track_dets[B, b]])
@@ -579,14 +587,14 @@ class MultiDroneTracker:
         # the rarest condition first: most frames end here
         lone = (tr.q_scale > _RESTORE_MANOEUVRE * self.config.adaptive_max_scale) \
             & (tr.single_streak >= _RESTORE_STREAK_FRAMES)
-        if not lone.any():
+        if not _any(lone):
             return
         base = merge.assigned_dets if merge.assigned_dets is not None else merge.update_dets
         got = base >= 0
         lone &= (got.sum(axis=1) == 1) & (tr.status != _TENTATIVE) & ~merge.delete
         if merge.rows:
             lone[np.asarray(merge.rows)] = False
-        if not lone.any():
+        if not _any(lone):
             return
         ideal_by_view = {v: ideal for v, _, ideal in views}
         size_by_view = {v: _box_size(dets.sizes_px) for v, dets, _ in views}
@@ -605,7 +613,7 @@ class MultiDroneTracker:
                 mine = ideal_by_view[held][base[R, held]]
                 theirs = ideal_by_view[other][free]
                 pa, pb = (mine, theirs) if held == a else (theirs, mine)
-                if not (epipolar_distances(F, pa, pb) < self._matcher.epipolar_gate_px).any():
+                if not _any(epipolar_distances(F, pa, pb) < self._matcher.epipolar_gate_px):
                     continue  # nothing on the epipolar lines (the usual case: clutter elsewhere)
                 # Box sizes must agree too: another drone on the same epipolar line repeats as
                 # well as the lost view does, but at another range its boxes are another size.
@@ -668,7 +676,7 @@ class MultiDroneTracker:
         masks = masks.copy()
         for r, (a, b) in zip(rows, merge.pairs):
             masks[r] = (1 << a) | (1 << b)
-        for d in np.flatnonzero(merge.delete):
+        for d in _indices(merge.delete):
             why = f"split view: its detection pairs with track {int(self._tracks.ids[merge.partner[d]])}'s"
             events.append(self._removal_event(d, why, t, frame))
         return masks
@@ -678,7 +686,7 @@ class MultiDroneTracker:
         tr = self._tracks
         events: list[TrackEvent] = []
         updated = masks > 0
-        every = bool(updated.all())  # the usual frame: no coasting, no one times out
+        every = _all(updated)  # the usual frame: no coasting, no one times out
         stereo = _popcount(masks) >= 2
         window = (1 << cfg.confirm_window) - 1
         hits = ((tr.hits << 1) | stereo) & window
@@ -688,7 +696,7 @@ class MultiDroneTracker:
         confirm = tentative & (_popcount(hits) >= cfg.confirm_hits) & ~force_delete
         was_confirmed = status == _CONFIRMED
         if every:
-            last = np.full(len(tr), t)
+            last = _full(len(tr), t)
             since = np.zeros(len(tr))
             drop_tentative = tentative & ~confirm & ~force_delete & (n_frames >= cfg.confirm_window)
             status[~tentative | confirm] = _CONFIRMED
@@ -704,32 +712,32 @@ class MultiDroneTracker:
             retire = confirmed_like & (since > cfg.max_coast_secs) & ~force_delete
         shelve = force_delete & ~tentative  # confirmed tracks a split-view merge removes stay re-acquirable
         implausible = ~force_delete & self._implausible(tr)
-        if implausible.any():
-            for i in np.flatnonzero(implausible):
+        if _any(implausible):
+            for i in _indices(implausible):
                 events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted",
                                          f"implausible: faster than {cfg.max_speed_mps:g} m/s or beyond {cfg.max_range_m:g} m"))
             force_delete = force_delete | implausible
             retire &= ~implausible
             drop_tentative &= ~implausible
         started_coasting = was_confirmed & ~updated & ~retire
-        if not every and started_coasting.any():
-            for i in np.flatnonzero(started_coasting):
+        if not every and _any(started_coasting):
+            for i in _indices(started_coasting):
                 events.append(TrackEvent(t, frame, int(tr.ids[i]), "coasting", "no detection in any camera"))
-        if drop_tentative.any():
-            for i in np.flatnonzero(drop_tentative):
+        if _any(drop_tentative):
+            for i in _indices(drop_tentative):
                 why = "not confirmed in time" if since[i] <= cfg.tentative_max_coast_secs else "lost before confirmation"
                 events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted", why))
         tr = tr.with_(status=status, hits=hits, n_frames=n_frames, last_update_s=last,
                       last_views=masks if every else np.where(updated, masks, tr.last_views))
-        if not every and retire.any():
+        if not every and _any(retire):
             self._retire(tr.select(retire), t, frame, events)
-        if shelve.any():
+        if _any(shelve):
             self._shelve(tr.select(shelve), t)
         alive = ~(drop_tentative | retire | force_delete)
         self._alive_rows = alive.nonzero()[0]
-        self._tracks = tr if alive.all() else tr.select(alive)
+        self._tracks = tr if _all(alive) else tr.select(alive)
         new_confirmed = confirm[alive]
-        if new_confirmed.any():
+        if _any(new_confirmed):
             events += self._confirm(new_confirmed.nonzero()[0], t, frame)
         self._expire_dormant(t, frame, events)
         return events
@@ -757,11 +765,11 @@ class MultiDroneTracker:
         tentative = tr.status == _TENTATIVE
         stale_confirmed = ~tentative & (since > self.config.max_coast_secs)
         stale_tentative = tentative & (since > self.config.tentative_max_coast_secs)
-        if not (stale_confirmed.any() or stale_tentative.any()):
+        if not (_any(stale_confirmed) or _any(stale_tentative)):
             return
-        for i in np.flatnonzero(stale_tentative):
+        for i in _indices(stale_tentative):
             events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted", "lost before confirmation"))
-        if stale_confirmed.any():
+        if _any(stale_confirmed):
             self._retire(tr.select(stale_confirmed), t, frame, events)
         self._tracks = tr.select(~(stale_confirmed | stale_tentative))
 
@@ -812,7 +820,7 @@ class MultiDroneTracker:
         the other dormant tracks."""
         if self.config.reacquire_secs > 0 and len(removed):
             self._dormant = self._dormant.concat(removed)
-            self._dormant_state_s = np.concatenate([self._dormant_state_s, np.full(len(removed), t)])
+            self._dormant_state_s = np.concatenate([self._dormant_state_s, _full(len(removed), t)])
 
     def _retire(self, retired: TrackTable, t: float, frame: int, events: list[TrackEvent]) -> None:
         for i in range(len(retired)):
@@ -829,9 +837,9 @@ class MultiDroneTracker:
         if len(self._dormant) == 0:
             return
         expired = t - self._dormant.last_update_s > self.config.max_coast_secs + self.config.reacquire_secs
-        if not expired.any():
+        if not _any(expired):
             return
-        for i in np.flatnonzero(expired):
+        for i in _indices(expired):
             events.append(TrackEvent(t, frame, int(self._dormant.ids[i]), "deleted", "not re-acquired"))
         self._dormant = self._dormant.select(~expired)
         self._dormant_state_s = self._dormant_state_s[~expired]
@@ -873,7 +881,7 @@ class MultiDroneTracker:
         the coasting time — it is the same drone and keeps the old ID.
         """
         tr = self._tracks
-        coasting = np.flatnonzero(tr.status == _COASTING)
+        coasting = _indices(tr.status == _COASTING)
         if rows.size == 0 or coasting.size == 0:
             return {}, np.zeros(0, np.int64)
         gap = t - tr.last_update_s[coasting]
@@ -898,7 +906,7 @@ class MultiDroneTracker:
         out = {}
         for r in rows:
             old = self._heir_of.pop(int(self._tracks.ids[r]), None)
-            if old is not None and (dm_ids == old).any() and old not in out.values():
+            if old is not None and _any(dm_ids == old) and old not in out.values():
                 out[int(r)] = old
         if out:
             keep = ~np.isin(dm_ids, list(out.values()))
@@ -979,12 +987,12 @@ class MultiDroneTracker:
         # confirmation: only young confirmed tracks are probed (tentative ones are mostly
         # clutter, and die or confirm soon), so a settled swarm pays nothing here.
         young_rows = (self._pre_n_frames <= _SWAP_YOUNG_FRAMES) & (self._pre_status == _CONFIRMED)
-        if N and len(views) == 2 and len(delivered) == 2 and young_rows.any():
+        if N and len(views) == 2 and len(delivered) == 2 and _any(young_rows):
             (a, dets_a, ideal_a), (b, dets_b, ideal_b) = delivered
             free_a, free_b = self._free(assigned[:, a], len(dets_a)), self._free(assigned[:, b], len(dets_b))
             has_free = free_a.size > 0 and free_b.size > 0
             has_young = True
-        if N == 0 or not (has_free or has_young or (score > 0).any()):
+        if N == 0 or not (has_free or has_young or _any(score > 0)):
             return out
         new = np.maximum(score - SWAP_DRIFT, 0.0)
         if has_free or has_young:
@@ -1006,14 +1014,14 @@ class MultiDroneTracker:
                     return self._matcher.admissible_pairs(a, b, ideal_a[free_a[k]], ideal_b[hb[n]], size_a[free_a[k]],
                                                           size_b[hb[n]])
 
-                probe = np.flatnonzero(young_rows[rows])
+                probe = _indices(young_rows[rows])
                 llr_p, found_p = swap_log_likelihood(F, ideal_a[ha[probe]], ideal_b[hb[probe]], ideal_a[free_a],
                                                      ideal_b[free_b], sigma_d_px=sig, gate2=g2,
                                                      admissible_ab=lambda n, k: admissible_ab(probe[n], k),
                                                      admissible_ba=lambda n, k: admissible_ba(probe[n], k))
                 llr[probe], found[probe] = llr_p, found_p
-            partner = np.full(rows.size, -1, dtype=np.int64)
-            young = np.flatnonzero(self._pre_n_frames[rows] <= _SWAP_YOUNG_FRAMES)
+            partner = _full(rows.size, -1, dtype=np.int64)
+            young = _indices(self._pre_n_frames[rows] <= _SWAP_YOUNG_FRAMES)
             if young.size:
                 def admissible_held(n, m):
                     return self._matcher.admissible_pairs(a, b, ideal_a[ha[n]], ideal_b[hb[m]], size_a[ha[n]], size_b[hb[m]])
@@ -1052,8 +1060,8 @@ class MultiDroneTracker:
     @staticmethod
     def _owner_of(idx: np.ndarray, owner_col: np.ndarray, assigned_col: np.ndarray) -> np.ndarray:
         """Post-lifecycle row holding each pooled detection ``idx`` of one view (-1: free)."""
-        out = np.full(idx.size, -1, dtype=np.int64)
-        held = np.flatnonzero((assigned_col >= 0) & (owner_col >= 0))
+        out = _full(idx.size, -1, dtype=np.int64)
+        held = _indices((assigned_col >= 0) & (owner_col >= 0))
         if held.size:
             lookup = dict(zip(assigned_col[held].tolist(), owner_col[held].tolist()))
             out = np.fromiter((lookup.get(int(i), -1) for i in idx), dtype=np.int64, count=idx.size)
@@ -1076,13 +1084,13 @@ class MultiDroneTracker:
         if K == 0:
             return cand, 0, removed
         det = cand.det_index
-        owners = np.full(det.shape, -1, dtype=np.int64)
+        owners = _full(det.shape, -1, dtype=np.int64)
         for v in range(det.shape[1]):
             hit = det[:, v] >= 0
-            if contested[v] is not None and hit.any():
+            if contested[v] is not None and _any(hit):
                 owners[hit, v] = contested[v][det[hit, v]]
         n_views = (det >= 0).sum(axis=1)
-        for k in np.flatnonzero((owners >= 0).any(axis=1)):
+        for k in _indices((owners >= 0).any(axis=1)):
             for r in np.unique(owners[k][owners[k] >= 0]):
                 if self._point_fits(int(r), cand.positions_world[k], cand.covariances[k]):
                     owners[k][owners[k] == r] = -2  # the holder's own drone: not a replacement
@@ -1091,26 +1099,26 @@ class MultiDroneTracker:
         uses_held = (owners >= 0).any(axis=1)
         # A swap suspect's detections may go to two-view pairs: re-pairing them is the test.
         swap_steal = np.zeros(K, bool)
-        if swap_rows is not None and swap_rows.any():
+        if swap_rows is not None and _any(swap_rows):
             swap_steal = steals & np.all((owners < 0) | swap_rows[np.maximum(owners, 0)], axis=1)
         keep = ~self._explained(cand.positions_world, cand.covariances, t) \
             & (~uses_held | (steals & ((n_views >= 3) | swap_steal)))
-        if swap_steal.any():
+        if _any(swap_steal):
             for r in np.unique(owners[swap_steal & keep][owners[swap_steal & keep] >= 0]):
                 users = keep & (owners == r).any(axis=1)
                 if users.sum() < 2:  # one of its detections found no new partner: the pair stands
                     keep &= ~users
-        if not keep.any():
+        if not _any(keep):
             return cand, 0, removed
         removed[np.unique(owners[keep][owners[keep] >= 0])] = True
         heirs = self._ghost_heirs(cand.positions_world[keep], owners[keep], removed)
-        for r in np.flatnonzero(removed):
+        for r in _indices(removed):
             why = ("ghost: its stereo pair is two drones crossed (pairing swap)" if swap_rows is not None and swap_rows[r]
                    else "ghost: two of its views belong to a drone seen by three cameras")
             events.append(self._removal_event(r, why, t, frame))
             for a in assignments.values():
                 a[a == self._tracks.ids[r]] = -1
-        if removed.any():
+        if _any(removed):
             self._shelve(self._tracks.select(removed & (self._tracks.status != _TENTATIVE)), t)
             self._tracks = self._tracks.select(~removed)
         pos, cov, det = cand.positions_world[keep], cand.covariances[keep], det[keep]
@@ -1122,8 +1130,8 @@ class MultiDroneTracker:
         P = np.zeros((n, 6, 6))
         P[:, :3, :3] = cov
         P[:, 3:, 3:] = np.eye(3) * self.config.init_speed_std_mps**2
-        born = TrackTable(ids=ids, x=x, P=P, status=np.full(n, _TENTATIVE, np.int8),
-                          born_s=np.full(n, t), last_update_s=np.full(n, t), hits=np.ones(n, np.int64),
+        born = TrackTable(ids=ids, x=x, P=P, status=_full(n, _TENTATIVE, np.int8),
+                          born_s=_full(n, t), last_update_s=_full(n, t), hits=np.ones(n, np.int64),
                           n_frames=np.ones(n, np.int64), short_streak=np.zeros(n, np.int64),
                           single_streak=np.zeros(n, np.int64), q_scale=np.ones(n), swap_score=np.zeros(n),
                           accel_mps2=np.zeros((n, 3)), accel_var=np.zeros(n), accel_in_mps2=np.zeros((n, 3)),
@@ -1135,7 +1143,7 @@ class MultiDroneTracker:
             self._heir_of[int(ids[k])] = old_id
         for k in range(n):
             events.append(TrackEvent(t, frame, int(ids[k]), "born", f"{int((det[k] >= 0).sum())}-view stereo match"))
-            for v in np.flatnonzero(det[k] >= 0):
+            for v in _indices(det[k] >= 0):
                 name = self._names[v]
                 assignments[name][leftovers[v][det[k, v]]] = ids[k]
         return cand, n, removed
@@ -1170,11 +1178,11 @@ class MultiDroneTracker:
         if alive.size == ids_assigned.size:  # nobody deleted this frame
             final_ids = self._tracks.ids[: alive.size]  # (re-acquisition may have changed some)
         else:
-            final_ids = np.full(ids_assigned.shape, -1, dtype=np.int64)  # deleted this frame: unassigned
+            final_ids = _full(ids_assigned.shape, -1, dtype=np.int64)  # deleted this frame: unassigned
             final_ids[alive] = self._tracks.ids[: alive.size]
         out = {}
         for v, dets, _ in views:
-            a = np.full(len(dets), -1, dtype=np.int64)
+            a = _full(len(dets), -1, dtype=np.int64)
             col = track_dets[:, v]
             got = col >= 0
             a[col[got]] = final_ids[got]
@@ -1188,8 +1196,8 @@ class MultiDroneTracker:
         multi = (track_dets >= 0).sum(axis=1) >= 2
         pts = [candidates.positions_world]
         if np.any(multi):
-            rows = np.flatnonzero(multi)
-            pixels = np.full((rows.size, V, 2), np.nan)
+            rows = _indices(multi)
+            pixels = _full((rows.size, V, 2), np.nan)
             for v in range(V):
                 got = track_dets[rows, v] >= 0
                 if np.any(got):
@@ -1229,16 +1237,18 @@ def _stacked_projection(cameras):
     return measure
 
 
-def _inverse_2x2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Inverse, log-determinant and largest eigenvalue of SPD 2×2 matrices (N, 2, 2)."""
-    a, b, c = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+def _gating_inverse_2x2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse, log-determinant and the larger diagonal entry of SPD 2×2 matrices (N, 2, 2).
+
+    The ellipse ``ν' S⁻¹ ν <= g`` spans ``|ν_u| <= sqrt(g S_uu)``, ``|ν_v| <= sqrt(g S_vv)``:
+    the larger diagonal entry gives the square gate box that holds it.
+    """
+    flat = S.reshape(-1, 4)
+    a, b, c = flat[:, 0], flat[:, 1], flat[:, 3]
     det = a * c - b * b
-    inv = np.empty_like(S)
-    inv[:, 0, 0], inv[:, 1, 1] = c / det, a / det
-    inv[:, 0, 1] = inv[:, 1, 0] = -b / det
-    half_tr = 0.5 * (a + c)
-    lam_max = half_tr + np.sqrt(np.maximum(half_tr * half_tr - det, 0.0))
-    return inv, np.log(det), lam_max
+    inv = flat[:, ::-1] * _ADJUGATE_2X2  # (d, -c, -b, a) / det
+    inv /= det[:, None]
+    return inv.reshape(-1, 2, 2), np.log(det), np.maximum(a, c)
 
 
 def _in_image(uv: np.ndarray, width: int, height: int, margin: float) -> np.ndarray:
@@ -1291,10 +1301,13 @@ def _pixel_noise(m: int, sigma_px: float) -> np.ndarray:
     return R
 
 
-#: Flat indices into a (6, 6) covariance: velocity (x, x), (y, y), (z, z), (x, y); and (x, x), (y, y).
-_VV_ENTRIES = np.array([21, 28, 35, 22])
+#: Flat indices into a (6, 6) covariance: velocity (x, x), (x, y), (y, y), (z, z); and (x, x), (y, y).
+_VV_ENTRIES = np.array([21, 22, 28, 35])
 _VH_ENTRIES = np.array([21, 28])
-_TRACE_OF_ENTRIES = np.array([1.0, 1.0, 1.0, 0.0])
+_TRACE_OF_ENTRIES = np.array([1.0, 0.0, 1.0, 1.0])
+_ADJUGATE_2X2 = np.array([1.0, -1.0, -1.0, 1.0])  # flat (d, c, b, a) -> the adjugate of [[a, b], [c, d]]
+_ROT90 = np.array([-1.0, 1.0])  # (v_y, v_x) -> ẑ × v = (-v_y, v_x)
+_ADJUGATE_SIGNS = np.array([1.0, -1.0, 1.0])  # (yy, xy, xx) -> the adjugate's (xx, xy, yy)
 _POS_VEL_NORMS = np.repeat(np.eye(2), 3, axis=0)  # (6, 2): squared state -> |p|², |v|²
 _HALF_PAIR = np.array([0.5, 0.5])
 #: Columns of a track's motion estimates, which a restart forgets.
@@ -1337,3 +1350,26 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 def _popcount(values: np.ndarray) -> np.ndarray:
     return np.bitwise_count(values)
+
+
+# Small-array predicates on the per-frame path: np.count_nonzero and ndarray.nonzero skip the
+# Python-level wrappers of ndarray.any/all and np.flatnonzero (about 3x faster on a few
+# dozen entries, which is what a frame's masks are).
+def _any(mask: np.ndarray) -> bool:
+    return np.count_nonzero(mask) > 0
+
+
+def _all(mask: np.ndarray) -> bool:
+    return np.count_nonzero(mask) == mask.size
+
+
+def _indices(mask: np.ndarray) -> np.ndarray:
+    """Indices of the true entries of a 1-D mask."""
+    return mask.nonzero()[0]
+
+
+def _full(shape, value, dtype=np.float64) -> np.ndarray:
+    """``np.full`` without its Python-level copyto (a frame builds several small ones)."""
+    out = np.empty(shape, dtype)
+    out.fill(value)
+    return out
