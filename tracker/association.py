@@ -65,6 +65,8 @@ def assign(
     if rows.size == 0:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty.copy()
+    if _all_distinct(rows, cols, shape):  # no two candidates share a row or a column: take them all
+        return rows, cols
     if shape is not None and shape[0] * shape[1] <= _SMALL_DENSE:
         r, c = _solve_dense(rows, cols, gains, shape[0], shape[1], _IDS[: shape[0]] if shape[0] <= _IDS.size
                             else np.arange(shape[0]), _IDS[: shape[1]] if shape[1] <= _IDS.size else np.arange(shape[1]))
@@ -86,6 +88,16 @@ def assign(
     matched_c = np.concatenate(out_c)
     order = np.argsort(matched_r, kind="stable")
     return matched_r[order], matched_c[order]
+
+
+def _all_distinct(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int] | None) -> bool:
+    """Whether the candidate pairs are sorted by row with no row and no column repeated (the
+    usual frame of a well-separated swarm, where every gate holds one detection)."""
+    if rows.size > 1 and np.count_nonzero(rows[1:] <= rows[:-1]):
+        return False
+    taken = np.zeros(shape[1] if shape is not None else int(cols.max()) + 1, bool)
+    taken[cols] = True
+    return np.count_nonzero(taken) == cols.size
 
 
 def _solve_components(rows: np.ndarray, cols: np.ndarray, gains: np.ndarray):

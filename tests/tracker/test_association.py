@@ -92,6 +92,27 @@ def test_assign_docstring_example_and_edge_cases() -> None:
     assert r.size == c.size == 0
 
 
+@pytest.mark.parametrize("use_shape", [False, True])
+def test_assign_takes_every_pair_when_no_row_or_column_repeats(use_shape: bool) -> None:
+    """Distinct rows and columns need no solver; the result is still sorted by row, and a
+    shared column (or an unsorted input) goes the full way with the same answer."""
+    shape = (6, 8) if use_shape else None
+    r, c = assign(np.array([0, 2, 5]), np.array([7, 1, 3]), np.array([0.5, 2.0, 1.0]), miss_cost=4.0, shape=shape)
+    np.testing.assert_array_equal(r, [0, 2, 5])
+    np.testing.assert_array_equal(c, [7, 1, 3])
+    r, c = assign(np.array([5, 0, 2]), np.array([3, 7, 1]), np.array([1.0, 0.5, 2.0]), miss_cost=4.0, shape=shape)
+    np.testing.assert_array_equal(r, [0, 2, 5])
+    np.testing.assert_array_equal(c, [7, 1, 3])
+    # column 1 wanted by rows 0 and 2: only one of them gets it (the cheaper total)
+    r, c = assign(np.array([0, 2, 5]), np.array([1, 1, 3]), np.array([0.5, 2.0, 1.0]), miss_cost=4.0, shape=shape)
+    np.testing.assert_array_equal(r, [0, 5])
+    np.testing.assert_array_equal(c, [1, 3])
+    # a pair at or above the miss cost is dropped before the shortcut
+    r, c = assign(np.array([0, 2]), np.array([1, 4]), np.array([0.5, 4.0]), miss_cost=4.0, shape=shape)
+    np.testing.assert_array_equal(r, [0])
+    np.testing.assert_array_equal(c, [1])
+
+
 def test_assign_rejects_mismatched_inputs() -> None:
     with pytest.raises(ValueError, match="equal length"):
         assign(np.array([0, 1]), np.array([0]), np.array([1.0, 2.0]), miss_cost=5.0)
