@@ -420,62 +420,63 @@ class MultiDroneTracker:
         """
         cfg, tr, dt = self.config, self._tracks, self._dt
         turn = self._turn_input
-        m, var = tr.accel_mps2, tr.accel_var
+        # Per-track arithmetic runs on rows, one quantity of every track contiguous: (3, N)
+        # vectors and (k, N) covariance entries. Numpy takes several times longer over the
+        # strided columns of (N, k) arrays; the stored (N, 3) columns are these rows transposed.
+        v = np.ascontiguousarray(tr.x[:, 3:].T)  # (3, N) updated velocity
+        m, var = np.ascontiguousarray(tr.accel_mps2.T), tr.accel_var
+        post = tr.P.reshape(-1, 36).T[_VV_ENTRIES]  # (4, N) P⁺ entries vv: xx, xy, yy, zz
         if turn:
             info, moment = tr.turn_info, tr.turn_moment
-        v = tr.x[:, 3:]
-        P_flat = tr.P.reshape(-1, 36)
-        if turn:
-            h = v[:, 1::-1] * _ROT90  # ẑ × v of the updated velocity, (N, 2): (-v_y, v_x)
         if dt > 0:
             lam = math.exp(-dt / cfg.accel_tau_s)
             every = _all(stereo)  # the usual frame: every track gets a sample, no masking
             fed = None if every else stereo.astype(np.float64)
-            sample = (v - prior.x[:, 3:]) * (1.0 / dt) + prior.accel_in_mps2  # this frame's a, m/s²
-            # P⁻_vv - P⁺_vv entries (xx, xy, yy, zz) in one gather of the flattened covariances
-            Pv = prior.P.reshape(-1, 36)[:, _VV_ENTRIES]
-            dPv = Pv - P_flat[:, _VV_ENTRIES]
-            noise = np.maximum(dPv @ _TRACE_OF_ENTRIES, 0.0) * (((1.0 - lam) / dt) ** 2)
+            v_prior = np.ascontiguousarray(prior.x[:, 3:].T)
+            sample = (v - v_prior) * (1.0 / dt) + prior.accel_in_mps2.T  # (3, N) this frame's a, m/s²
+            pre = prior.P.reshape(-1, 36).T[_VV_ENTRIES]  # (4, N) P⁻ entries
+            dP = pre - post
+            noise = np.maximum(dP[0] + dP[2] + dP[3], 0.0) * (((1.0 - lam) / dt) ** 2)
             if not every:
                 noise *= fed
             if turn:
                 fade = math.exp(-dt / cfg.turn_tau_s)
                 # h from the predicted velocity (the updated one holds this very correction); its
-                # error makes ω h err by ω (ẑ × δv): that covariance, ω² R₉₀ P⁻_vv R₉₀' (the
-                # adjugate of P⁻_vv's horizontal block), adds to the sample's (errors in
-                # variables), or a poorly known range velocity would feed a spurious turn
-                # through the well-measured cross-range direction
-                wv = (tr.turn_rate * tr.turn_rate) * (dt * dt)
-                C = dPv[:, :3] + (wv[:, None] * _ADJUGATE_SIGNS) * Pv[:, 2::-1]  # (xx, xy, yy)
-                d_info, d_moment = turn_rate_evidence(prior.x[:, 3:], sample, C[:, 0], C[:, 2], C[:, 1],
-                                                      scale=dt * dt)
+                # error makes ω h err by ω (ẑ × δv): that covariance, ω² R₉₀ P⁻_vv R₉₀', adds to
+                # the sample's (errors in variables), or a poorly known range velocity would
+                # feed a spurious turn through the well-measured cross-range direction
+                w_in = tr.turn_rate
+                wv = (w_in * w_in) * (dt * dt)
+                d_info, d_moment = turn_rate_evidence(v_prior.T, sample.T, dP[0] + wv * pre[2], dP[2] + wv * pre[0],
+                                                      dP[1] - wv * pre[1], scale=dt * dt)
                 if every:
                     info = info * fade + d_info
                     moment = moment * fade + d_moment
                 else:
                     info = info * fade + d_info * fed
                     moment = moment * fade + d_moment * fed
-                # the turn input's part of the sample, w_in (ẑ × v), is not the rest's
-                sample[:, :2] -= tr.turn_rate[:, None] * h
+                sample[0] += w_in * v[1]  # the turn input's part of the sample, w_in (ẑ × v), is not the rest's
+                sample[1] -= w_in * v[0]
             # rows without a stereo update get no sample: m only fades, its noise variance is kept
             if every:
                 m = m * lam + sample * (1.0 - lam)
                 var = var * (lam * lam) + noise
             else:
-                m = m * lam + sample * ((1.0 - lam) * fed)[:, None]
+                m = m * lam + sample * ((1.0 - lam) * fed)
                 var = var * (1.0 - (1.0 - lam * lam) * fed) + noise
-        a_in, a_var, power = shrunk_acceleration(m, var, with_power=True)
+        a_in, a_var, power = shrunk_acceleration(m.T, var, with_power=True)
         if turn:
             w, w_var = shrunk_turn_rate(info, moment, cfg.max_turn_rate_radps)
-            a_in[:, :2] += w[:, None] * h
+            a_rows = a_in.T  # (3, N) view
+            a_rows[0] -= w * v[1]
+            a_rows[1] += w * v[0]
             # error of w (ẑ × v): var(w) |v_h|² + (w² + var(w)) tr P_vhvh, spread over the two horizontal axes
-            half_v2 = np.square(v[:, :2]) @ _HALF_PAIR  # |v_h|² / 2
-            p_vh = P_flat[:, _VH_ENTRIES] @ _HALF_PAIR  # (P_vxvx + P_vyvy) / 2
-            a_var += w_var * (half_v2 + p_vh) + (w * w) * p_vh
-            self._tracks = tr.with_(accel_mps2=m, accel_var=var, accel_in_mps2=a_in, accel_in_var=a_var,
+            half_tr = 0.5 * (post[0] + post[2])  # (P_vxvx + P_vyvy) / 2
+            a_var += w_var * (0.5 * (v[0] * v[0] + v[1] * v[1]) + half_tr) + (w * w) * half_tr
+            self._tracks = tr.with_(accel_mps2=m.T, accel_var=var, accel_in_mps2=a_in, accel_in_var=a_var,
                                     turn_info=info, turn_moment=moment, turn_rate=w)
         else:
-            self._tracks = tr.with_(accel_mps2=m, accel_var=var, accel_in_mps2=a_in, accel_in_var=a_var)
+            self._tracks = tr.with_(accel_mps2=m.T, accel_var=var, accel_in_mps2=a_in, accel_in_var=a_var)
         # (a track without a stereo update this frame keeps its level: see _adapt_process_noise)
         return np.sqrt(1.0 + (cfg.accel_level_gain / cfg.accel_std_mps2**2) * power)
 
@@ -1301,15 +1302,10 @@ def _pixel_noise(m: int, sigma_px: float) -> np.ndarray:
     return R
 
 
-#: Flat indices into a (6, 6) covariance: velocity (x, x), (x, y), (y, y), (z, z); and (x, x), (y, y).
+#: Flat indices into a (6, 6) covariance: velocity (x, x), (x, y), (y, y), (z, z).
 _VV_ENTRIES = np.array([21, 22, 28, 35])
-_VH_ENTRIES = np.array([21, 28])
-_TRACE_OF_ENTRIES = np.array([1.0, 0.0, 1.0, 1.0])
 _ADJUGATE_2X2 = np.array([1.0, -1.0, -1.0, 1.0])  # flat (d, c, b, a) -> the adjugate of [[a, b], [c, d]]
-_ROT90 = np.array([-1.0, 1.0])  # (v_y, v_x) -> ẑ × v = (-v_y, v_x)
-_ADJUGATE_SIGNS = np.array([1.0, -1.0, 1.0])  # (yy, xy, xx) -> the adjugate's (xx, xy, yy)
 _POS_VEL_NORMS = np.repeat(np.eye(2), 3, axis=0)  # (6, 2): squared state -> |p|², |v|²
-_HALF_PAIR = np.array([0.5, 0.5])
 #: Columns of a track's motion estimates, which a restart forgets.
 _MOTION_COLUMNS = ("accel_mps2", "accel_var", "accel_in_mps2", "accel_in_var", "turn_info", "turn_moment", "turn_rate")
 
