@@ -692,26 +692,41 @@ class MultiDroneTracker:
         window = (1 << cfg.confirm_window) - 1
         hits = ((tr.hits << 1) | stereo) & window
         n_frames = tr.n_frames + 1
-        status = tr.status.copy()
-        tentative = status == _TENTATIVE
-        confirm = tentative & (_popcount(hits) >= cfg.confirm_hits) & ~force_delete
-        was_confirmed = status == _CONFIRMED
-        if every:
-            last = _full(len(tr), t)
-            since = np.zeros(len(tr))
-            drop_tentative = tentative & ~confirm & ~force_delete & (n_frames >= cfg.confirm_window)
-            status[~tentative | confirm] = _CONFIRMED
-            retire = np.zeros(len(tr), bool)
-        else:
-            last = np.where(updated, t, tr.last_update_s)
-            since = t - last
-            drop_tentative = tentative & ~confirm & ~force_delete & ((n_frames >= cfg.confirm_window)
-                                                                     | (since > cfg.tentative_max_coast_secs))
-            confirmed_like = ~tentative | confirm
-            status[confirmed_like & updated] = _CONFIRMED
-            status[confirmed_like & ~updated] = _COASTING
-            retire = confirmed_like & (since > cfg.max_coast_secs) & ~force_delete
-        shelve = force_delete & ~tentative  # confirmed tracks a split-view merge removes stay re-acquirable
+        N = len(tr)
+        tentative = tr.status == _TENTATIVE
+        was_confirmed = tr.status == _CONFIRMED
+        if _any(tentative):
+            status = tr.status.copy()
+            confirm = tentative & (_popcount(hits) >= cfg.confirm_hits) & ~force_delete
+            if every:
+                last = _full(N, t)
+                since = np.zeros(N)
+                drop_tentative = tentative & ~confirm & ~force_delete & (n_frames >= cfg.confirm_window)
+                status[~tentative | confirm] = _CONFIRMED
+                retire = np.zeros(N, bool)
+            else:
+                last = np.where(updated, t, tr.last_update_s)
+                since = t - last
+                drop_tentative = tentative & ~confirm & ~force_delete & ((n_frames >= cfg.confirm_window)
+                                                                         | (since > cfg.tentative_max_coast_secs))
+                confirmed_like = ~tentative | confirm
+                status[confirmed_like & updated] = _CONFIRMED
+                status[confirmed_like & ~updated] = _COASTING
+                retire = confirmed_like & (since > cfg.max_coast_secs) & ~force_delete
+            shelve = force_delete & ~tentative  # confirmed tracks a split-view merge removes stay re-acquirable
+        else:  # most frames: no tentative track to confirm or drop
+            confirm = drop_tentative = np.zeros(N, bool)
+            shelve = force_delete
+            if every:
+                last = _full(N, t)
+                since = np.zeros(N)
+                status = tr.status if np.count_nonzero(was_confirmed) == N else _full(N, _CONFIRMED, np.int8)
+                retire = drop_tentative
+            else:
+                last = np.where(updated, t, tr.last_update_s)
+                since = t - last
+                status = _STATUS_OF_UPDATED[updated.view(np.int8)]
+                retire = (since > cfg.max_coast_secs) & ~force_delete
         implausible = ~force_delete & self._implausible(tr)
         if _any(implausible):
             for i in _indices(implausible):
@@ -1305,6 +1320,7 @@ def _pixel_noise(m: int, sigma_px: float) -> np.ndarray:
 #: Flat indices into a (6, 6) covariance: velocity (x, x), (x, y), (y, y), (z, z).
 _VV_ENTRIES = np.array([21, 22, 28, 35])
 _ADJUGATE_2X2 = np.array([1.0, -1.0, -1.0, 1.0])  # flat (d, c, b, a) -> the adjugate of [[a, b], [c, d]]
+_STATUS_OF_UPDATED = np.array([_COASTING, _CONFIRMED], np.int8)  # a confirmed-like track's status, by update
 _POS_VEL_NORMS = np.repeat(np.eye(2), 3, axis=0)  # (6, 2): squared state -> |p|², |v|²
 #: Columns of a track's motion estimates, which a restart forgets.
 _MOTION_COLUMNS = ("accel_mps2", "accel_var", "accel_in_mps2", "accel_in_var", "turn_info", "turn_moment", "turn_rate")
