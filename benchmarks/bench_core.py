@@ -40,8 +40,10 @@ from tracker.types import CameraDetections, FrameDetections  # noqa: E402
 # process noise matches formation moves (minimum-jerk transitions reach ~10 m/s^2), fixed
 # (the whole formation manoeuvres at once, so the per-track adaptive level buys nothing).
 LIGHTSHOW_CONFIG = TrackerConfig(accel_std_mps2=10.0, adaptive_max_scale=1.0, min_range_m=70.0, max_range_m=170.0)
-# Timing on a shared machine: the fastest of several runs is the one least disturbed.
-SPEED_REPEATS = 5
+# Timing on a shared machine: the fastest of several runs is the one least disturbed. A
+# 10 s flight of 10 or 100 drones takes a fraction of a second, shorter than the host's slow
+# spells, so those get more runs (the light show's runs take seconds each).
+SPEED_REPEATS = {10: 10, 100: 10, 1000: 5}
 LIGHTSHOW_FLAGS = ["--accel-std", "10", "--adaptive-max", "1", "--min-range", "70", "--max-range", "170"]
 
 
@@ -170,7 +172,8 @@ def bench_occlusion(seeds: list[int]) -> None:
 
 
 def bench_speed() -> None:
-    print(f"\n== speed, tracker core alone (MultiDroneTracker.step on frames in memory, one core, best of {SPEED_REPEATS})")
+    runs = ", ".join(f"{n} drones: {k}" for n, k in SPEED_REPEATS.items())
+    print(f"\n== speed, tracker core alone (MultiDroneTracker.step on frames in memory, one core, best of {runs} runs)")
     for n, name, target in [(10, "swarm-50", 2000), (100, "swarm-50", 1000), (1000, "lightshow-1000", 60)]:
         kw = {"n_drones": n} if name == "swarm-50" else {}
         s = build_scenario(name, seed=1, duration_s=10.0, **kw)
@@ -182,7 +185,7 @@ def bench_speed() -> None:
                                       "motion": motion,
                                       **({"accel_std_mps2": base.accel_std_mps2} if motion == "cv" else {})})
             best = float("inf")
-            for _ in range(SPEED_REPEATS):
+            for _ in range(SPEED_REPEATS[n]):
                 tracker = MultiDroneTracker(s.rig, config)
                 t0 = time.perf_counter()
                 for f in frames:

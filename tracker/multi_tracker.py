@@ -268,7 +268,6 @@ class MultiDroneTracker:
         seen_views = [v for v, _ in seen]
         uv_v, J_v, depth_v = self._projector.project(seen_views, tr.x[:, :3])  # (V', N, ...)
         uv = uv_v.reshape(-1, 2)
-        J_all = J_v.reshape(-1, 2, 3)
         S_all = ((J_v @ P_pos[None]) @ np.ascontiguousarray(np.swapaxes(J_v, -1, -2))).reshape(-1, 2, 2)
         S_inv, logdet, extent = _gating_inverse_2x2(S_all + self._R_px)
         *_, centre, reach = self._projector.subset(seen_views)
