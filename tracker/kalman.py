@@ -13,7 +13,7 @@ import numpy as np
 
 def symmetrize(P: np.ndarray) -> np.ndarray:
     """Return ``(P + P') / 2`` over the last two axes."""
-    return 0.5 * (P + np.swapaxes(P, -1, -2))
+    return 0.5 * (P + P.swapaxes(-1, -2))
 
 
 def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -70,16 +70,17 @@ def position_update(
     """
     # Transposes are made contiguous once: numpy's batched matmul is several times slower
     # on a transposed view than on a contiguous operand.
-    Jt = np.ascontiguousarray(np.swapaxes(J, -1, -2))
+    Jt = np.ascontiguousarray(J.swapaxes(-1, -2))
     HP = J @ P[..., :3, :]  # H P (N, m, n)
     S_inv = spd_inverse(HP[..., :3] @ Jt + R)  # S = H P H' + R
     KT = S_inv @ HP  # K' (N, m, n), with K = P H' S⁻¹
-    K = np.ascontiguousarray(np.swapaxes(KT, -1, -2))
-    x_new = x + (innovation[..., None, :] @ KT)[..., 0, :]
+    K = np.ascontiguousarray(KT.swapaxes(-1, -2))
+    w = S_inv @ innovation[..., None]  # S⁻¹ y (N, m, 1): K y = (H P)' S⁻¹ y, NIS = y' S⁻¹ y
+    x_new = x + (w.swapaxes(-1, -2) @ HP)[..., 0, :]
     AP = P - K @ HP  # (I - KH) P
     KRK = (K @ KT) * noise_var if noise_var is not None else K @ (R @ KT)
     P_new = AP - (AP[..., :, :3] @ Jt) @ KT + KRK  # (I - KH) P (I - KH)' + K R K'
-    nis = (innovation * (S_inv @ innovation[..., None])[..., 0]).sum(axis=-1)
+    nis = (innovation * w[..., 0]).sum(axis=-1)
     return x_new, symmetrize(P_new), nis
 
 
