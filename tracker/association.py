@@ -218,10 +218,10 @@ def _box_candidates(predicted_px, radius, detections_px, row_group, col_group):
     """
     finite = np.isfinite(radius)
     e = np.zeros(0, dtype=np.int64)
-    if finite.all():  # the usual case: no gathers
+    if np.count_nonzero(finite) == finite.size:  # the usual case: no gathers
         rows, pred, r = np.arange(radius.size), predicted_px, radius
     else:
-        rows = np.flatnonzero(finite)
+        rows = finite.nonzero()[0]
         pred, r = predicted_px[rows], radius[rows]
     if rows.size == 0 or detections_px.shape[0] == 0:
         return e, e.copy()
@@ -231,14 +231,14 @@ def _box_candidates(predicted_px, radius, detections_px, row_group, col_group):
         span = 4.0 * (np.abs(detections_px[:, 0]).max() + np.abs(pred[:, 0]).max() + r.max()) + 1.0
         det_u = detections_px[:, 0] + col_group * span
         centre = pred[:, 0] + row_group[rows] * span
-    order = np.argsort(det_u, kind="stable")
+    order = det_u.argsort(kind="stable")
     u_sorted = det_u[order]
-    lo = np.searchsorted(u_sorted, centre - r, side="left")
-    counts = np.searchsorted(u_sorted, centre + r, side="right") - lo
+    lo = u_sorted.searchsorted(centre - r, side="left")
+    counts = u_sorted.searchsorted(centre + r, side="right") - lo
     total = int(counts.sum())
     if total == 0:
         return e, e.copy()
-    row_of = np.repeat(np.arange(rows.size), counts)
-    cand = order[np.repeat(lo - (np.cumsum(counts) - counts), counts) + np.arange(total)]
+    row_of = np.arange(rows.size).repeat(counts)
+    cand = order[(lo - (counts.cumsum() - counts)).repeat(counts) + np.arange(total)]
     ok = np.abs(detections_px[cand, 1] - pred[row_of, 1]) <= r[row_of]
     return rows[row_of[ok]], cand[ok]

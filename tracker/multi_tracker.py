@@ -268,7 +268,7 @@ class MultiDroneTracker:
         seen_views = [v for v, _ in seen]
         uv_v, J_v, depth_v = self._projector.project(seen_views, tr.x[:, :3])  # (V', N, ...)
         uv = uv_v.reshape(-1, 2)
-        S_all = ((J_v @ P_pos[None]) @ np.ascontiguousarray(np.swapaxes(J_v, -1, -2))).reshape(-1, 2, 2)
+        S_all = ((J_v @ P_pos[None]) @ np.ascontiguousarray(J_v.swapaxes(-1, -2))).reshape(-1, 2, 2)
         S_inv, logdet, extent = _gating_inverse_2x2(S_all + self._R_px)
         *_, centre, reach = self._projector.subset(seen_views)
         inside_v = (depth_v > _MIN_DEPTH_M) & (np.abs(uv_v - centre) <= reach).all(axis=-1)
@@ -278,11 +278,11 @@ class MultiDroneTracker:
             projections[v] = (uv_rows[k], J_rows[k], inside_rows[k])
         radius = np.where(inside, np.sqrt(self._gate2 * extent), np.nan)  # the gate ellipse's box
         dets_px = np.concatenate([ideal for _, ideal in seen])
-        det_view = np.repeat(np.arange(len(seen)), [len(ideal) for _, ideal in seen])
+        det_view = np.arange(len(seen)).repeat([len(ideal) for _, ideal in seen])
         det_offset = [0]
         for _, ideal in seen:
             det_offset.append(det_offset[-1] + len(ideal))
-        row_view = np.repeat(np.arange(len(seen)), N)
+        row_view = np.arange(len(seen)).repeat(N)
         ri, di, d2 = gate_pairs_mahalanobis(uv, S_inv, radius, dets_px, gate_chi2=self._gate2,
                                             row_group=row_view, col_group=det_view)
         # Confirmed tracks outbid tentative ones: a penalty of one gate width.
@@ -341,7 +341,7 @@ class MultiDroneTracker:
         ideal_by_view = {v: ideal for v, _, ideal in views}
         every = rows.size == N  # all tracks updated (the usual frame): no gathers or scatters
         got_rc = got if every and len(cams) == got.shape[1] else got[rows][:, cams]
-        valid = None if _all(got_rc) else np.repeat(got_rc, 2, axis=1)  # None: every entry present
+        valid = None if _all(got_rc) else got_rc.repeat(2, axis=1)  # None: every entry present
         # (a view a track got nothing from gathers index -1, some detection: ``valid`` masks it)
         z = np.concatenate([ideal_by_view[v][track_dets[:, v] if every else track_dets[rows, v]] for v in cams], axis=1)
         first = (np.concatenate([projections[v][0] if every else projections[v][0][rows] for v in cams], axis=1),
