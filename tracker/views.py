@@ -200,7 +200,8 @@ class LeftoverMatcher:
             ra, rb, X, cost = ra[keep], rb[keep], X[keep], cost[keep] + size_cost[keep]
         if others:
             cost = cost + self._other_view_cost(X, (a, b), others)
-        ma, mb = assign(ra, rb, cost, miss_cost=2.0 * (self._epi_gate_px / self._sigma) ** 2)
+        ma, mb = assign(ra, rb, cost, miss_cost=2.0 * (self._epi_gate_px / self._sigma) ** 2,
+                        shape=dist.shape)
         # the chosen pairs' points, looked up by (ra, rb) position
         lookup = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(ra, rb))}
         sel = np.array([lookup[(int(i), int(j))] for i, j in zip(ma, mb)], dtype=np.int64)
