@@ -339,16 +339,21 @@ class MultiDroneTracker:
             return nis, dof, masks
         cams = got.any(axis=0).nonzero()[0].tolist()
         ideal_by_view = {v: ideal for v, _, ideal in views}
-        every = rows.size == N  # all tracks updated (the usual frame): no gathers or scatters
-        got_rc = got if every and len(cams) == got.shape[1] else got[rows][:, cams]
+        every = rows.size == N  # all tracks got detections (the usual frame)
+        # The CV filter updates every row: a track with nothing this frame has every entry
+        # masked out (zero Jacobian, zero innovation), so its update is exactly the identity,
+        # which is cheaper than gathering the others and scattering them back.
+        whole = every or self._imm is None
+        got_rc = got if whole and len(cams) == got.shape[1] else got[:, cams] if whole else got[rows][:, cams]
         valid = None if _all(got_rc) else got_rc.repeat(2, axis=1)  # None: every entry present
         # (a view a track got nothing from gathers index -1, some detection: ``valid`` masks it)
-        z = np.concatenate([ideal_by_view[v][track_dets[:, v] if every else track_dets[rows, v]] for v in cams], axis=1)
-        first = (np.concatenate([projections[v][0] if every else projections[v][0][rows] for v in cams], axis=1),
-                 np.concatenate([projections[v][1] if every else projections[v][1][rows] for v in cams], axis=1))
+        z = np.concatenate([ideal_by_view[v][track_dets[:, v] if whole else track_dets[rows, v]] for v in cams], axis=1)
+        first = (np.concatenate([projections[v][0] if whole else projections[v][0][rows] for v in cams], axis=1),
+                 np.concatenate([projections[v][1] if whole else projections[v][1][rows] for v in cams], axis=1))
         measure = _stacked_projection([self._cameras[v] for v in cams])
         R = _pixel_noise(2 * len(cams), self.config.pixel_sigma_px)
-        extra = self._merged_var[np.ix_(rows, cams)] if self._merged_var is not None else None
+        extra = None if self._merged_var is None else self._merged_var[:, cams] if whole \
+            else self._merged_var[np.ix_(rows, cams)]
         if extra is not None and _any(extra > 0):
             R = R + np.repeat(extra, 2, axis=1)[:, :, None] * np.eye(2 * len(cams))
         prior = self._tracks
@@ -367,17 +372,14 @@ class MultiDroneTracker:
             x[rows], P[rows] = xc[:, :6], Pc[:, :6, :6]
             nis[rows] = np.sum(tr.mode_probs[rows] * nis_m, axis=1)  # prediction-weighted NIS
             self._tracks = tr.with_(x=x, P=P, model_x=mx, model_P=mP, mode_probs=mu)
-        elif every:
+            dof[rows] = 2 * got_rc.sum(axis=1)
+        else:
             x, P, nis = kalman.iterated_update(self._tracks.x, self._tracks.P, z, measure, R, valid=valid, first=first,
                                                iterations=self.config.iekf_iterations, isotropic_noise=R.ndim == 2)
+            if not every:
+                nis[masks == 0] = np.nan  # (their identity update's NIS is 0 over no entries)
             self._tracks = self._tracks.with_(x=x, P=P)
-        else:
-            x, P = self._tracks.x.copy(), self._tracks.P.copy()
-            x[rows], P[rows], nis[rows] = kalman.iterated_update(
-                x[rows], P[rows], z, measure, R, valid=valid, first=first, iterations=self.config.iekf_iterations,
-                isotropic_noise=R.ndim == 2)
-            self._tracks = self._tracks.with_(x=x, P=P)
-        dof[rows] = 2 * got_rc.sum(axis=1)
+            dof = 2 * got_rc.sum(axis=1)
         if self._adaptive:
             q_floor = None
             if self._accel_input:
