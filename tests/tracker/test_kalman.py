@@ -254,6 +254,34 @@ def test_masked_iterated_update_equals_the_visible_camera_alone() -> None:
         assert_rel_close(a, b, rel=1e-10)
 
 
+@pytest.mark.parametrize("isotropic", [False, True])
+def test_a_row_with_every_entry_masked_comes_back_unchanged(isotropic: bool) -> None:
+    """The tracker runs tracks without detections through the batched update with all their
+    entries masked: their state and covariance must come back bit for bit, NIS 0, while the
+    other rows get the same posterior as an update of those rows alone. The masked rows'
+    measurements are garbage (another track's pixels) and must not matter."""
+    _, x, P, z = _new_track_prior()
+    x, P, z = np.repeat(x, 4, 0), np.repeat(P, 4, 0), np.repeat(z, 4, 0)
+    x[1:, 0] += [0.5, -0.7, 0.2]
+    P = kalman.symmetrize(P * np.array([1.0, 2.0, 0.5, 3.0])[:, None, None])
+    z[2] = z[0] + 40.0  # garbage under the mask
+    valid = np.ones((4, 4), bool)
+    valid[2] = False
+    valid[3, 2:] = False
+    got_x, got_P, got_nis = kalman.iterated_update(x, P, z, measure, R_PX, valid=valid, iterations=2,
+                                                   isotropic_noise=isotropic)
+    assert np.array_equal(got_x[2], x[2]) and np.array_equal(got_P[2], P[2]) and got_nis[2] == 0.0
+    keep = np.array([0, 1, 3])
+
+    def measure_rows(positions: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return measure(positions, keep[rows])
+
+    want = kalman.iterated_update(x[keep], P[keep], z[keep], measure_rows, R_PX, valid=valid[keep], iterations=2,
+                                  isotropic_noise=isotropic)
+    for a, b in zip((got_x[keep], got_P[keep], got_nis[keep]), want):
+        assert_rel_close(a, b, rel=1e-12)
+
+
 def test_an_undefined_relinearisation_keeps_the_previous_iterate() -> None:
     # Row 0's measurement becomes undefined after the first step (as behind a camera):
     # it keeps its EKF result, and the other rows are iterated as if alone.
