@@ -84,6 +84,8 @@ class MultiDroneTracker:
         )
         self._pair_F = {(a, b): F for a, b, F in self._matcher.pairs}
         self._size_cue = cfg.size_ratio_sigma > 0
+        # squared box-size ratio beyond which a pair's size evidence may exceed the swap drift
+        self._size_q_limit = math.exp(4.0 * math.sqrt(SWAP_DRIFT) * cfg.size_ratio_sigma)
         self._no_candidates = self._matcher.match([None] * len(self._cameras))
         for column in vars(self._no_candidates).values():
             column.setflags(write=False)  # shared by every frame without candidates
@@ -103,6 +105,7 @@ class MultiDroneTracker:
         self._frame: int | None = None
         self._alive_rows = np.zeros(0, np.int64)
         self._merged_var: np.ndarray | None = None
+        self._size_suspects: np.ndarray | None = None  # post-lifecycle rows the box-size evidence flagged
 
     # ------------------------------------------------------------------ public API
     def run(self, frames: Iterable[FrameDetections]) -> Iterator[FrameResult]:
@@ -136,7 +139,7 @@ class MultiDroneTracker:
             assigned[dead] = -1  # detections of tracks deleted this frame are free again
         assignments = self._assignment_map(views, assigned, ids_assigned, alive)
         holders = self._two_view_holders(assigned, projections, views, alive)
-        swapping = self._swap_suspects(assigned, views, alive)
+        swapping = self._swap_suspects(assigned, views, alive, projections)
         holders |= swapping
         swap_rows = owner = None
         if _any(holders):
@@ -252,7 +255,8 @@ class MultiDroneTracker:
 
     def _associate(self, views) -> tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
         """(N, V) index of the detection each track got from each view (-1: none), and the
-        predicted ideal pixels, Jacobians and in-image flags ``{view: ((N, 2), (N, 2, 3), (N,))}``."""
+        predicted ideal pixels, Jacobians, in-image flags and depths (m)
+        ``{view: ((N, 2), (N, 2, 3), (N,), (N,))}``."""
         tr = self._tracks
         N = len(tr)
         track_dets = _full((N, len(self._cameras)), -1, dtype=np.int64)
@@ -273,9 +277,9 @@ class MultiDroneTracker:
         *_, centre, reach = self._projector.subset(seen_views)
         inside_v = (depth_v > _MIN_DEPTH_M) & (np.abs(uv_v - centre) <= reach).all(axis=-1)
         inside = inside_v.reshape(-1)
-        uv_rows, J_rows, inside_rows = list(uv_v), list(J_v), list(inside_v)
+        uv_rows, J_rows, inside_rows, depth_rows = list(uv_v), list(J_v), list(inside_v), list(depth_v)
         for k, (v, _) in enumerate(seen):
-            projections[v] = (uv_rows[k], J_rows[k], inside_rows[k])
+            projections[v] = (uv_rows[k], J_rows[k], inside_rows[k], depth_rows[k])
         radius = np.where(inside, np.sqrt(self._gate2 * extent), np.nan)  # the gate ellipse's box
         dets_px = np.concatenate([ideal for _, ideal in seen])
         det_view = np.arange(len(seen)).repeat([len(ideal) for _, ideal in seen])
@@ -986,7 +990,7 @@ class MultiDroneTracker:
         # A real drone misses one camera now and then; a ghost lacks its third view for good.
         return is_alive & short & (streak >= _GHOST_STREAK_FRAMES) & (self._pre_status == _CONFIRMED)
 
-    def _swap_suspects(self, assigned: np.ndarray, views, alive: np.ndarray) -> np.ndarray:
+    def _swap_suspects(self, assigned: np.ndarray, views, alive: np.ndarray, projections) -> np.ndarray:
         """(N,) rows (pre-lifecycle) of live two-view tracks whose pairing-swap CUSUM
         (``tracker.swap``) crossed its threshold this frame; updates every live track's score.
 
@@ -997,29 +1001,56 @@ class MultiDroneTracker:
         """
         N = assigned.shape[0]
         out = np.zeros(N, bool)
+        self._size_suspects = None
         score = self._pre_swap
         delivered = [(v, dets, ideal) for v, dets, ideal in views if len(dets)]
-        has_free = has_young = False
+        has_free = has_young = has_sizes = False
         # Crossed pairings are made when tracks are born, and caught within a few frames of
         # confirmation: only young confirmed tracks are probed (tentative ones are mostly
         # clutter, and die or confirm soon), so a settled swarm pays nothing here.
-        young_rows = (self._pre_n_frames <= _SWAP_YOUNG_FRAMES) & (self._pre_status == _CONFIRMED)
-        if N and len(views) == 2 and len(delivered) == 2 and _any(young_rows):
+        confirmed = self._pre_status == _CONFIRMED
+        young_rows = (self._pre_n_frames <= _SWAP_YOUNG_FRAMES) & confirmed
+        if N and len(views) == 2 and len(delivered) == 2:
             (a, dets_a, ideal_a), (b, dets_b, ideal_b) = delivered
-            free_a, free_b = self._free(assigned[:, a], len(dets_a)), self._free(assigned[:, b], len(dets_b))
-            has_free = free_a.size > 0 and free_b.size > 0
-            has_young = True
-        if N == 0 or not (has_free or has_young or _any(score > 0)):
+            has_young = _any(young_rows)
+            if has_young:
+                free_a, free_b = self._free(assigned[:, a], len(dets_a)), self._free(assigned[:, b], len(dets_b))
+                has_free = free_a.size > 0 and free_b.size > 0
+            has_sizes = self._size_cue
+        pending = _any(score)  # scores to decay or raise
+        if N == 0 or not (has_free or has_young or has_sizes or pending):
             return out
-        new = np.maximum(score - SWAP_DRIFT, 0.0)
-        if has_free or has_young:
+        probing = has_free or has_young or has_sizes
+        if probing:
             is_alive = np.zeros(N, bool)
             is_alive[alive] = True
             got = assigned >= 0
             rows = (is_alive & got[:, a] & got[:, b]).nonzero()[0]
-        if (has_free or has_young) and rows.size:
+        size_llr = None
+        if probing and rows.size:
             ha, hb = assigned[rows, a], assigned[rows, b]
+            if has_sizes:
+                # A pair of two drones at different ranges (one seen by each camera) has boxes
+                # that disagree with any one range, frame after frame: half the size cue's χ²
+                # at the track's predicted depths is its evidence (a true pair's averages 1/2,
+                # below the drift, so only a lasting disagreement accumulates). A gated
+                # track's depths are positive.
+                box_a, box_b = dets_a.sizes_px[ha], dets_b.sizes_px[hb]
+                za, zb = projections[a][3][rows], projections[b][3][rows]
+                # q = num / den = (size_a z_a / (size_b z_b))² = exp(2 m): a χ² m² / var above
+                # 2 × drift needs |m| > 2 σ sqrt(drift) (var >= 2 σ²); most frames no pair comes near
+                num, den = (box_a[:, 0] * box_a[:, 1]) * (za * za), (box_b[:, 0] * box_b[:, 1]) * (zb * zb)
+                lim = self._size_q_limit
+                if not (has_young or pending) and not _any((num > den * lim) | (num * lim < den)):
+                    return out  # the usual frame: every pair's boxes agree with its range, no score to keep
+                cost = self._matcher.size_cost_of_depths(np.sqrt(box_a[:, 0] * box_a[:, 1]),
+                                                         np.sqrt(box_b[:, 0] * box_b[:, 1]), za, zb)
+                size_llr = np.where(confirmed[rows], 0.5 * cost, 0.0)
+        new = np.maximum(score - SWAP_DRIFT, 0.0)
+        if probing and rows.size:
             size_a, size_b = _box_size(dets_a.sizes_px), _box_size(dets_b.sizes_px)
+            post = np.zeros(N, np.int64)
+            post[alive] = np.arange(alive.size)
             F, sig, g2 = self._pair_F[(a, b)], self._matcher.epipolar_sigma_px, self._matcher.epipolar_gate2
             llr, found = np.zeros(rows.size), np.zeros(rows.size, bool)
             if has_free:
@@ -1046,9 +1077,6 @@ class MultiDroneTracker:
                 def size_cost_held(n, m):
                     return self._matcher.pair_size_cost(a, b, ideal_a[ha[n]], ideal_b[hb[m]], size_a[ha[n]], size_b[hb[m]])
 
-                post = np.zeros(N, np.int64)
-                post[alive] = np.arange(alive.size)
-
                 def own_size_cost(n):  # the held pairs' size costs at their tracks' own positions
                     return self._matcher.size_cost_at(self._tracks.x[post[rows[n]], :3], a, b, size_a[ha[n]],
                                                       size_b[hb[n]])
@@ -1059,10 +1087,16 @@ class MultiDroneTracker:
                 crossed = (partner >= 0) & (~found | (llr_x > llr))
                 llr, found = np.where(crossed, llr_x, llr), found | crossed
                 partner = np.where(crossed, partner, -1)
+            by_size = None
+            if size_llr is not None:  # where no exchange was found, the boxes' disagreement is the evidence
+                by_size = ~found & (size_llr > 0.0)
+                llr, found = np.where(found, llr, size_llr), found | by_size
             new[rows] = cusum(score[rows], llr, found)
             hit = new[rows] >= SWAP_THRESHOLD
             hit[partner[hit & (partner >= 0)]] = True  # a crossed pair is re-paired together
             out[rows] = hit
+            if by_size is not None and _any(hit & by_size):
+                self._size_suspects = post[rows[hit & by_size]]  # post-lifecycle rows
             new[out] = 0.0  # the evidence is spent on one re-pairing attempt
         self._tracks = self._tracks.with_(swap_score=new[alive])
         return out
@@ -1121,17 +1155,25 @@ class MultiDroneTracker:
         keep = ~self._explained(cand.positions_world, cand.covariances, t) \
             & (~uses_held | (steals & ((n_views >= 3) | swap_steal)))
         if _any(swap_steal):
+            one_sided = set() if self._size_suspects is None else set(self._size_suspects.tolist())
             for r in np.unique(owners[swap_steal & keep][owners[swap_steal & keep] >= 0]):
                 users = keep & (owners == r).any(axis=1)
-                if users.sum() < 2:  # one of its detections found no new partner: the pair stands
+                # one of its detections found no new partner: the pair stands, unless its own boxes
+                # disagree with its range (two drones, each seen by one camera, paired: the one
+                # whose other view appeared takes its detection back, the other waits for its own)
+                if np.count_nonzero(users) < 2 and int(r) not in one_sided:
                     keep &= ~users
         if not _any(keep):
             return cand, 0, removed
         removed[np.unique(owners[keep][owners[keep] >= 0])] = True
         heirs = self._ghost_heirs(cand.positions_world[keep], owners[keep], removed)
         for r in _indices(removed):
-            why = ("ghost: its stereo pair is two drones crossed (pairing swap)" if swap_rows is not None and swap_rows[r]
-                   else "ghost: two of its views belong to a drone seen by three cameras")
+            if self._size_suspects is not None and r in self._size_suspects:
+                why = "ghost: its two views' boxes disagree with its range (two drones paired)"
+            elif swap_rows is not None and swap_rows[r]:
+                why = "ghost: its stereo pair is two drones crossed (pairing swap)"
+            else:
+                why = "ghost: two of its views belong to a drone seen by three cameras"
             events.append(self._removal_event(r, why, t, frame))
             for a in assignments.values():
                 a[a == self._tracks.ids[r]] = -1

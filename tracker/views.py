@@ -290,10 +290,15 @@ class LeftoverMatcher:
         """
         za = X @ self._cameras[a].R[2] + self._cameras[a].t[2]
         zb = X @ self._cameras[b].R[2] + self._cameras[b].t[2]
+        return self.size_cost_of_depths(size_a, size_b, za, zb)
+
+    def size_cost_of_depths(self, size_a: np.ndarray, size_b: np.ndarray, za: np.ndarray, zb: np.ndarray) -> np.ndarray:
+        """(K,) the size cue's cost of boxes ``size_a``, ``size_b`` (px) of objects at depths
+        ``za``, ``zb`` (m) in the two views; boxes of unknown size (0) cost nothing."""
         known = (size_a > 0) & (size_b > 0)
-        if known.all():  # the usual case: no gathers
+        if np.count_nonzero(known) == known.size:  # the usual case: no gathers
             return self._size_mismatch2(size_a, size_b, za, zb)
-        out = np.zeros(X.shape[0])
+        out = np.zeros(size_a.shape[0])
         if known.any():
             out[known] = self._size_mismatch2(size_a[known], size_b[known], za[known], zb[known])
         return out

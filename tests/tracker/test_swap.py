@@ -206,3 +206,76 @@ def test_ghost_heirs_take_ids_only_when_near_and_unambiguous():
     assert heirs(p + [0, 0.5, 0], q - [0, 1.0, 0], p, q) == {0: ids[0], 1: ids[1]}  # clear: both IDs carry on
     assert heirs(p + [0, 0.3, 0], p + [0, 1.1, 0], p, p + [0, 2.0, 0]) == {0: ids[0]}  # ghost 1 is ambiguous
     assert heirs(p + [0, 5.0, 0], q + [0, 5.0, 0], p, q) == {}  # both too far
+
+
+# Box-size evidence: two drones at 10 m and 30 m, each seen by one camera, pair into a ghost
+# at ~9 m (epipolar-consistent, boxes plausible for a drone); a second later the near one
+# appears in the other camera too.
+NEAR, FAR = np.array([1.0, 10.0, 0.0]), np.array([3.3, 30.0, 0.0])
+
+
+def _box_px(cam, points):
+    depth = (points - cam.center_world) @ cam.R[2]
+    s = cam.focal_px * 0.35 / depth
+    return np.stack([s, s], axis=1)
+
+
+def _one_view_pair_frames(seconds: float = 3.0, fps: float = 30.0, seed: int = 0, near_in_left_from: float = 1.0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(int(seconds * fps)):
+        t = k / fps
+        pos = np.stack([NEAR, FAR]) + np.array([0.3, 0.0, 0.0]) * t
+        views = {}
+        for cam, keep in ((LEFT, [t >= near_in_left_from, True]), (RIGHT, [True, False])):
+            P = pos[keep]
+            px = cam.project(P) + rng.normal(0.0, 0.5, (len(P), 2))
+            views[cam.name] = CameraDetections(px, _box_px(cam, P), np.ones(len(P)))
+        out.append((FrameDetections(frame=k, time_s=t, views=views), pos))
+    return out
+
+
+def test_a_pair_whose_boxes_disagree_with_its_range_gives_its_view_back():
+    frames = _one_view_pair_frames()
+    results = _run(frames)
+    ghost = int(results[0].track_ids[0])
+    removed = [e for r in results for e in r.events if e.track_id == ghost and e.kind == "lost"]
+    assert removed and "boxes disagree" in removed[0].reason
+    assert 30 <= removed[0].frame <= 40  # as soon as the near drone's second view is there to take
+    last, pos = results[-1], frames[-1][1]
+    confirmed = last.reported() & (last.status == int(TrackStatus.CONFIRMED))
+    d = np.linalg.norm(last.states[confirmed, :3] - pos[0], axis=1)
+    assert confirmed.sum() == 1 and d[0] < 0.2  # one track, on the near drone, with the ghost's ID
+    assert int(last.track_ids[confirmed][0]) == ghost
+
+
+def test_without_box_sizes_the_one_view_ghost_persists():
+    """The case above needs the size evidence: with boxes of unknown size (0) nothing tells."""
+    frames = []
+    for f, pos in _one_view_pair_frames():
+        views = {k: CameraDetections(v.centers_px, np.zeros_like(v.sizes_px), v.scores) for k, v in f.views.items()}
+        frames.append((FrameDetections(frame=f.frame, time_s=f.time_s, views=views), pos))
+    results = _run(frames)
+    last, pos = results[-1], frames[-1][1]
+    d = np.linalg.norm(last.states[:, :3] - pos[0], axis=1)
+    assert not np.any(d < 0.2)
+
+
+def test_noisy_boxes_of_true_pairs_raise_no_size_suspect():
+    """Boxes with the configured 30 % size noise: over 20 s of 12 drones, no true pair is
+    taken apart by the size evidence (its average, 1/2 per frame, is below the drift)."""
+    rng = np.random.default_rng(7)
+    drones = np.column_stack([rng.uniform(-6, 6, 12), rng.uniform(8, 40, 12), rng.uniform(-2, 2, 12)])
+    tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
+    events = []
+    for k in range(600):
+        t = k / 30.0
+        pos = drones + 0.5 * np.sin(0.5 * t + np.arange(12))[:, None] * np.array([1.0, 0.3, 0.2])
+        views = {}
+        for cam in (LEFT, RIGHT):
+            px = cam.project(pos) + rng.normal(0.0, 0.5, (12, 2))
+            wh = _box_px(cam, pos) * np.exp(rng.normal(0.0, 0.3, (12, 1)))
+            views[cam.name] = CameraDetections(px, wh, np.ones(12))
+        events += tracker.step(FrameDetections(frame=k, time_s=t, views=views)).events
+    assert not [e for e in events if "boxes disagree" in e.reason]
+    assert len({e.track_id for e in events if e.kind == "born"}) == 12
