@@ -83,3 +83,13 @@ def test_swarm50_merged_blob_keeps_identities() -> None:
     # switches (3 before).
     _, ev = _run("swarm-50", 5, pixel_sigma_px=0.5)
     assert ev.num_switches <= 1 and ev.mota >= 0.99
+
+
+def test_swarm50_one_view_drones_paired_into_a_ghost_are_separated() -> None:
+    # Seed 6: at 8.6 s a drone at 41 m seen only by the left camera and one at 15 m seen only
+    # by the right pair into an epipolar-consistent ghost, 1.3-2.3 m off the near drone for
+    # 2 s (56 false positives, as many misses). Their boxes disagree with any one range; the
+    # size evidence hands the near drone's detection to its own pair as soon as its second
+    # view appears: 19 false positives in all (62 before), MOTA 0.991 (0.989).
+    _, ev = _run("swarm-50", 6, pixel_sigma_px=0.5)
+    assert ev.num_false_positives <= 35 and ev.num_switches == 0 and ev.mota >= 0.99

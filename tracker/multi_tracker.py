@@ -105,7 +105,6 @@ class MultiDroneTracker:
         self._frame: int | None = None
         self._alive_rows = np.zeros(0, np.int64)
         self._merged_var: np.ndarray | None = None
-        self._size_suspects: np.ndarray | None = None  # post-lifecycle rows the box-size evidence flagged
 
     # ------------------------------------------------------------------ public API
     def run(self, frames: Iterable[FrameDetections]) -> Iterator[FrameResult]:
@@ -139,7 +138,7 @@ class MultiDroneTracker:
             assigned[dead] = -1  # detections of tracks deleted this frame are free again
         assignments = self._assignment_map(views, assigned, ids_assigned, alive)
         holders = self._two_view_holders(assigned, projections, views, alive)
-        swapping = self._swap_suspects(assigned, views, alive, projections)
+        swapping, size_suspects = self._swap_suspects(assigned, views, alive, projections)
         holders |= swapping
         swap_rows = owner = None
         if _any(holders):
@@ -162,7 +161,7 @@ class MultiDroneTracker:
         contested = [None if idx is None or owner is None else self._owner_of(idx, owner[:, v], assigned[:, v])
                      for v, idx in enumerate(leftovers)]
         candidates, n_new, removed = self._spawn(frame.frame, t, leftovers, contested, views, events, assignments,
-                                                 swap_rows)
+                                                 swap_rows, size_suspects)
         if n_new or not all_alive or _any(removed):
             keep_rows = ~removed
             nis = np.concatenate([nis[alive][keep_rows], _full(n_new, np.nan)])
@@ -435,15 +434,12 @@ class MultiDroneTracker:
             info, moment = tr.turn_info, tr.turn_moment
         if dt > 0:
             lam = math.exp(-dt / cfg.accel_tau_s)
-            every = _all(stereo)  # the usual frame: every track gets a sample, no masking
-            fed = None if every else stereo.astype(np.float64)
+            fed = 1.0 if _all(stereo) else stereo.astype(np.float64)  # 1: the usual frame, every track a sample
             v_prior = np.ascontiguousarray(prior.x[:, 3:].T)
             sample = (v - v_prior) * (1.0 / dt) + prior.accel_in_mps2.T  # (3, N) this frame's a, m/s²
             pre = prior.P.reshape(-1, 36).T[_VV_ENTRIES]  # (4, N) P⁻ entries
             dP = pre - post
-            noise = np.maximum(dP[0] + dP[2] + dP[3], 0.0) * (((1.0 - lam) / dt) ** 2)
-            if not every:
-                noise *= fed
+            noise = np.maximum(dP[0] + dP[2] + dP[3], 0.0) * ((((1.0 - lam) / dt) ** 2) * fed)
             if turn:
                 fade = math.exp(-dt / cfg.turn_tau_s)
                 # h from the predicted velocity (the updated one holds this very correction); its
@@ -454,21 +450,13 @@ class MultiDroneTracker:
                 wv = (w_in * w_in) * (dt * dt)
                 d_info, d_moment = turn_rate_evidence(v_prior.T, sample.T, dP[0] + wv * pre[2], dP[2] + wv * pre[0],
                                                       dP[1] - wv * pre[1], scale=dt * dt)
-                if every:
-                    info = info * fade + d_info
-                    moment = moment * fade + d_moment
-                else:
-                    info = info * fade + d_info * fed
-                    moment = moment * fade + d_moment * fed
+                info = info * fade + d_info * fed
+                moment = moment * fade + d_moment * fed
                 sample[0] += w_in * v[1]  # the turn input's part of the sample, w_in (ẑ × v), is not the rest's
                 sample[1] -= w_in * v[0]
             # rows without a stereo update get no sample: m only fades, its noise variance is kept
-            if every:
-                m = m * lam + sample * (1.0 - lam)
-                var = var * (lam * lam) + noise
-            else:
-                m = m * lam + sample * ((1.0 - lam) * fed)
-                var = var * (1.0 - (1.0 - lam * lam) * fed) + noise
+            m = m * lam + sample * ((1.0 - lam) * fed)
+            var = var * (1.0 - (1.0 - lam * lam) * fed) + noise
         a_in, a_var, power = shrunk_acceleration(m.T, var, with_power=True)
         if turn:
             w, w_var = shrunk_turn_rate(info, moment, cfg.max_turn_rate_radps)
@@ -700,18 +688,19 @@ class MultiDroneTracker:
         N = len(tr)
         tentative = tr.status == _TENTATIVE
         was_confirmed = tr.status == _CONFIRMED
+        if every:
+            last, since = _full(N, t), np.zeros(N)
+        else:
+            last = np.where(updated, t, tr.last_update_s)
+            since = t - last
         if _any(tentative):
             status = tr.status.copy()
             confirm = tentative & (_popcount(hits) >= cfg.confirm_hits) & ~force_delete
             if every:
-                last = _full(N, t)
-                since = np.zeros(N)
                 drop_tentative = tentative & ~confirm & ~force_delete & (n_frames >= cfg.confirm_window)
                 status[~tentative | confirm] = _CONFIRMED
                 retire = np.zeros(N, bool)
             else:
-                last = np.where(updated, t, tr.last_update_s)
-                since = t - last
                 drop_tentative = tentative & ~confirm & ~force_delete & ((n_frames >= cfg.confirm_window)
                                                                          | (since > cfg.tentative_max_coast_secs))
                 confirmed_like = ~tentative | confirm
@@ -720,16 +709,11 @@ class MultiDroneTracker:
                 retire = confirmed_like & (since > cfg.max_coast_secs) & ~force_delete
             shelve = force_delete & ~tentative  # confirmed tracks a split-view merge removes stay re-acquirable
         else:  # most frames: no tentative track to confirm or drop
-            confirm = drop_tentative = np.zeros(N, bool)
-            shelve = force_delete
+            confirm, drop_tentative, shelve = np.zeros(N, bool), np.zeros(N, bool), force_delete
             if every:
-                last = _full(N, t)
-                since = np.zeros(N)
                 status = tr.status if np.count_nonzero(was_confirmed) == N else _full(N, _CONFIRMED, np.int8)
-                retire = drop_tentative
+                retire = np.zeros(N, bool)
             else:
-                last = np.where(updated, t, tr.last_update_s)
-                since = t - last
                 status = _STATUS_OF_UPDATED[updated.view(np.int8)]
                 retire = (since > cfg.max_coast_secs) & ~force_delete
         implausible = ~force_delete & self._implausible(tr)
@@ -990,9 +974,12 @@ class MultiDroneTracker:
         # A real drone misses one camera now and then; a ghost lacks its third view for good.
         return is_alive & short & (streak >= _GHOST_STREAK_FRAMES) & (self._pre_status == _CONFIRMED)
 
-    def _swap_suspects(self, assigned: np.ndarray, views, alive: np.ndarray, projections) -> np.ndarray:
+    def _swap_suspects(self, assigned: np.ndarray, views, alive: np.ndarray,
+                       projections) -> tuple[np.ndarray, np.ndarray | None]:
         """(N,) rows (pre-lifecycle) of live two-view tracks whose pairing-swap CUSUM
-        (``tracker.swap``) crossed its threshold this frame; updates every live track's score.
+        (``tracker.swap``) crossed its threshold this frame, and the post-lifecycle rows among
+        them whose evidence was their boxes' disagreement with their range (None: none);
+        updates every live track's score.
 
         Only frames with exactly two cameras: with a third, ``_two_view_holders`` covers
         ghosts. Cost per frame: epipolar distances of the two-view tracks to the leftovers
@@ -1001,7 +988,7 @@ class MultiDroneTracker:
         """
         N = assigned.shape[0]
         out = np.zeros(N, bool)
-        self._size_suspects = None
+        size_rows = None  # post-lifecycle rows the box-size evidence flagged
         score = self._pre_swap
         delivered = [(v, dets, ideal) for v, dets, ideal in views if len(dets)]
         has_free = has_young = has_sizes = False
@@ -1019,7 +1006,7 @@ class MultiDroneTracker:
             has_sizes = self._size_cue
         pending = _any(score)  # scores to decay or raise
         if N == 0 or not (has_free or has_young or has_sizes or pending):
-            return out
+            return out, None
         probing = has_free or has_young or has_sizes
         if probing:
             is_alive = np.zeros(N, bool)
@@ -1042,7 +1029,7 @@ class MultiDroneTracker:
                 num, den = (box_a[:, 0] * box_a[:, 1]) * (za * za), (box_b[:, 0] * box_b[:, 1]) * (zb * zb)
                 lim = self._size_q_limit
                 if not (has_young or pending) and not _any((num > den * lim) | (num * lim < den)):
-                    return out  # the usual frame: every pair's boxes agree with its range, no score to keep
+                    return out, None  # the usual frame: every pair's boxes agree with its range, no score to keep
                 cost = self._matcher.size_cost_of_depths(np.sqrt(box_a[:, 0] * box_a[:, 1]),
                                                          np.sqrt(box_b[:, 0] * box_b[:, 1]), za, zb)
                 size_llr = np.where(confirmed[rows], 0.5 * cost, 0.0)
@@ -1096,10 +1083,10 @@ class MultiDroneTracker:
             hit[partner[hit & (partner >= 0)]] = True  # a crossed pair is re-paired together
             out[rows] = hit
             if by_size is not None and _any(hit & by_size):
-                self._size_suspects = post[rows[hit & by_size]]  # post-lifecycle rows
+                size_rows = post[rows[hit & by_size]]
             new[out] = 0.0  # the evidence is spent on one re-pairing attempt
         self._tracks = self._tracks.with_(swap_score=new[alive])
-        return out
+        return out, size_rows
 
     @staticmethod
     def _free(col: np.ndarray, n_dets: int) -> np.ndarray:
@@ -1118,10 +1105,13 @@ class MultiDroneTracker:
             out = np.fromiter((lookup.get(int(i), -1) for i in idx), dtype=np.int64, count=idx.size)
         return out
 
-    def _spawn(self, frame: int, t: float, leftovers, contested, views, events, assignments, swap_rows=None):
+    def _spawn(self, frame: int, t: float, leftovers, contested, views, events, assignments, swap_rows=None,
+               size_suspects=None):
         """Start tentative tracks from the pooled detections; returns (candidates, n_born, removed)
         where ``removed`` (post-lifecycle rows) are two-view tracks a three-view drone replaced, or
-        (``swap_rows``, post-lifecycle) crossed pairs whose two detections both went to new pairs."""
+        (``swap_rows``, post-lifecycle) crossed pairs whose two detections both went to new pairs,
+        or (``size_suspects``, post-lifecycle rows) pairs whose boxes disagree with their range
+        and one of whose detections went to a new pair."""
         removed = np.zeros(len(self._tracks), bool)
         ideal_by_view = {v: ideal for v, _, ideal in views}
         left_px = [None if idx is None else ideal_by_view[v][idx] for v, idx in enumerate(leftovers)]
@@ -1155,7 +1145,7 @@ class MultiDroneTracker:
         keep = ~self._explained(cand.positions_world, cand.covariances, t) \
             & (~uses_held | (steals & ((n_views >= 3) | swap_steal)))
         if _any(swap_steal):
-            one_sided = set() if self._size_suspects is None else set(self._size_suspects.tolist())
+            one_sided = set() if size_suspects is None else set(size_suspects.tolist())
             for r in np.unique(owners[swap_steal & keep][owners[swap_steal & keep] >= 0]):
                 users = keep & (owners == r).any(axis=1)
                 # one of its detections found no new partner: the pair stands, unless its own boxes
@@ -1168,7 +1158,7 @@ class MultiDroneTracker:
         removed[np.unique(owners[keep][owners[keep] >= 0])] = True
         heirs = self._ghost_heirs(cand.positions_world[keep], owners[keep], removed)
         for r in _indices(removed):
-            if self._size_suspects is not None and r in self._size_suspects:
+            if size_suspects is not None and r in size_suspects:
                 why = "ghost: its two views' boxes disagree with its range (two drones paired)"
             elif swap_rows is not None and swap_rows[r]:
                 why = "ghost: its stereo pair is two drones crossed (pairing swap)"
