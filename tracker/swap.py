@@ -164,8 +164,8 @@ def crossed_tracks_log_likelihood(
     d_own = np.square(lines.own())  # every held pair's own cost at once
     gain = 0.5 * (d_own[n] + d_own[m] - d_pm[p, m] - d_mp)
     if size_cost is not None:
-        own = own_size_cost(np.arange(N))
-        gain = gain + 0.5 * (own[n] + own[m])  # the most the size cue can add
+        own = own_size_cost(np.concatenate([n, m]))  # only the gated pairs' rows
+        gain = gain + 0.5 * (own[:n.size] + own[n.size:])  # the most the size cue can add
         maybe = gain > SWAP_DRIFT
         p, m, n, gain = p[maybe], m[maybe], n[maybe], gain[maybe]
         if n.size:  # one batched call for both exchanged pairs, (n, m) and (m, n)
