@@ -207,6 +207,9 @@ def _add_tracker_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--drone-size", type=_pair, metavar="MIN,MAX",
                    help="size range of the drones, m; stereo pairs implying sizes far outside start no track "
                         "(default 0.1,1.0)")
+    g.add_argument("--box-size-sigma", type=float,
+                   help="relative std of the detector's box sizes, for the stereo size cue (pairing, crossed and "
+                        "one-view ghosts); raise it for a detector with noisier boxes (default 0.3; 0 = no size cue)")
     g.add_argument("--max-speed", type=float, help="tracks faster than this (m/s) are deleted as implausible (default 60)")
     g.add_argument("--min-range", type=float, help="new tracks closer than this (m) are rejected")
     g.add_argument("--max-range", type=float, help="new tracks farther than this (m) are rejected")
@@ -368,7 +371,7 @@ def _tracker_config(args: argparse.Namespace, *, default_sigma: float | None = N
     for arg, key in (("accel_std", "accel_std_mps2"), ("max_coast", "max_coast_secs"), ("reacquire", "reacquire_secs"),
                      ("min_range", "min_range_m"), ("max_range", "max_range_m"), ("max_speed", "max_speed_mps"),
                      ("adaptive_max", "adaptive_max_scale"), ("accel_tau", "accel_tau_s"),
-                     ("turn_tau", "turn_tau_s")):
+                     ("turn_tau", "turn_tau_s"), ("box_size_sigma", "size_ratio_sigma")):
         if getattr(args, arg) is not None:
             kw[key] = getattr(args, arg)
     if args.confirm is not None:

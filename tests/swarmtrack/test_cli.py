@@ -161,9 +161,11 @@ def test_tracker_flags_reach_the_tracker_config() -> None:
     from swarmtrack.cli import _build_parser, _tracker_config
 
     args = _build_parser().parse_args(["track", "--rig", "r.json", "--detections", "d.csv", "--out", "t.csv",
-                                       "--accel-std", "1.2", "--adaptive-max", "4", "--accel-tau", "0", "--turn-tau", "2.5"])
+                                       "--accel-std", "1.2", "--adaptive-max", "4", "--accel-tau", "0", "--turn-tau", "2.5",
+                                       "--box-size-sigma", "0.45"])
     config = _tracker_config(args)
     assert (config.accel_std_mps2, config.adaptive_max_scale, config.accel_tau_s, config.turn_tau_s) == (1.2, 4.0, 0.0, 2.5)
+    assert config.size_ratio_sigma == 0.45
     default = _tracker_config(_build_parser().parse_args(["track", "--rig", "r.json", "--detections", "d.csv",
                                                           "--out", "t.csv"]))
     assert default.accel_tau_s > 0 and default.adaptive_max_scale > 1  # the acceleration estimate is on by default
