@@ -268,3 +268,23 @@ def test_gating_needs_both_groups_or_neither() -> None:
     with pytest.raises(ValueError, match="row_group"):
         gate_pairs_mahalanobis(np.zeros((2, 2)), np.tile(np.eye(2), (2, 1, 1)), np.ones(2), np.zeros((3, 2)),
                                gate_chi2=1.0, row_group=np.zeros(2, np.int64))
+
+
+def test_the_trackers_gate_box_holds_the_whole_gate_ellipse() -> None:
+    """The tracker's box prefilter half-size sqrt(g · max(S_uu, S_vv)) contains every point of
+    the gate ellipse ν' S⁻¹ ν = g (and its inverse and log-determinant are S's)."""
+    from tracker.multi_tracker import _gating_inverse_2x2
+
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(300, 2, 2)) * rng.uniform(0.1, 30.0, (300, 1, 1))
+    S = A @ A.transpose(0, 2, 1) + 0.01 * np.eye(2)
+    S_inv, logdet, extent = _gating_inverse_2x2(S)
+    np.testing.assert_allclose(S_inv, np.linalg.inv(S), rtol=1e-9, atol=0)
+    np.testing.assert_allclose(logdet, np.linalg.slogdet(S)[1], rtol=1e-12, atol=1e-12)
+    g = 16.0
+    theta = np.linspace(0.0, 2.0 * np.pi, 721)
+    circle = np.stack([np.cos(theta), np.sin(theta)])  # (2, K)
+    edge = np.sqrt(g) * (np.linalg.cholesky(S) @ circle)  # (N, 2, K): points with ν' S⁻¹ ν = g
+    half = np.sqrt(g * extent)
+    assert np.all(np.abs(edge).max(axis=2).max(axis=1) <= half * (1 + 1e-9))
+    assert np.all(np.abs(edge).max(axis=2).max(axis=1) >= half * (1 - 1e-3))  # and it is the tightest square
