@@ -16,13 +16,23 @@ _FINITE_FIELDS = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "epi
                   "accel_tau_s", "accel_level_gain", "turn_tau_s", "max_turn_rate_radps")
 
 
+#: Where the online pixel-noise estimate starts without a prior (px): high on purpose.
+AUTO_START_PIXEL_SIGMA_PX = 2.0
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
     """Settings of ``MultiDroneTracker``.
 
     Attributes
     ----------
-    pixel_sigma_px : std of a detection centre per image axis (px).
+    pixel_noise : ``"auto"`` (default): each camera's detection noise is estimated online from
+        the innovations of the tracks (``tracker.pixel_noise``), ``pixel_sigma_px`` its prior;
+        ``"fixed"``: ``pixel_sigma_px`` is taken as the truth for every camera.
+    pixel_sigma_px : std of a detection centre per image axis (px): the prior / starting value
+        of the estimate with ``pixel_noise="auto"`` (None: 2 px, a deliberately high start,
+        since an estimate below the truth truncates innovations at the gates), the value
+        with ``"fixed"`` (None: 1 px).
     accel_std_mps2 : white-noise acceleration std per axis of the constant-velocity model
         when calm (m/s², default 0.6 with CV, 1.0 with the IMM); manoeuvres are taken by the adaptive level and the
         acceleration estimate below (CV) or by the IMM's constant-acceleration model.
@@ -71,7 +81,8 @@ class TrackerConfig:
     imm : settings of the IMM (used when ``motion == "imm"``).
     """
 
-    pixel_sigma_px: float = 1.0
+    pixel_sigma_px: float | None = None
+    pixel_noise: str = "auto"
     accel_std_mps2: float | None = None
     gate_prob: float = 0.9999
     init_speed_std_mps: float = 4.0
@@ -102,6 +113,8 @@ class TrackerConfig:
         positive = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "max_coast_secs", "max_speed_mps",
                     "adaptive_nis_factor",
                     "max_range_m", "epipolar_gate_sigmas", "reacquire_max_dist_m", "max_turn_rate_radps")
+        if self.pixel_noise not in ("auto", "fixed"):
+            raise InputError(f"tracker config pixel_noise: must be 'auto' or 'fixed', got {self.pixel_noise!r}")
         if self.motion not in ("cv", "imm"):
             raise InputError(f"tracker config motion: must be 'cv' or 'imm', got {self.motion!r}")
         if self.accel_std_mps2 is None:
@@ -109,7 +122,7 @@ class TrackerConfig:
         if not isinstance(self.imm, ImmConfig):
             raise InputError(f"tracker config imm: must be an ImmConfig, got {type(self.imm).__name__}")
         for f in fields(self):
-            if f.name in ("motion", "imm"):
+            if f.name in ("motion", "imm", "pixel_noise") or (f.name == "pixel_sigma_px" and self.pixel_sigma_px is None):
                 continue
             value = getattr(self, f.name)
             integral = f.name in _INT_FIELDS
@@ -120,9 +133,13 @@ class TrackerConfig:
             if value != value:
                 raise InputError(f"tracker config {f.name}: must be a number, got nan")
         for name in _FINITE_FIELDS:
+            if getattr(self, name) is None:
+                continue
             if not np.isfinite(getattr(self, name)):
                 raise InputError(f"tracker config {name}: must be finite, got {getattr(self, name)}")
         for name in positive:
+            if getattr(self, name) is None:
+                continue
             if not getattr(self, name) > 0:
                 raise InputError(f"tracker config {name}: must be > 0, got {getattr(self, name)}")
         if not 0.0 < self.gate_prob < 1.0:
@@ -144,6 +161,13 @@ class TrackerConfig:
                              f"{self.min_drone_size_m}/{self.max_drone_size_m}")
         if self.min_range_m >= self.max_range_m:
             raise InputError(f"tracker config min_range_m: must be < max_range_m ({self.max_range_m}), got {self.min_range_m}")
+
+    @property
+    def initial_pixel_sigma_px(self) -> float:
+        """The pixel noise (px) the tracker starts from: ``pixel_sigma_px``, or its default."""
+        if self.pixel_sigma_px is not None:
+            return float(self.pixel_sigma_px)
+        return AUTO_START_PIXEL_SIGMA_PX if self.pixel_noise == "auto" else 1.0
 
     @property
     def n_models(self) -> int:

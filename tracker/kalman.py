@@ -195,3 +195,67 @@ def _relinearise_needed(before: np.ndarray, after: np.ndarray, J: np.ndarray, to
     """
     delta_px = (J @ (after - before)[..., None])[..., 0]
     return np.abs(delta_px).max(axis=1) > tol_px
+
+
+def timed_iterated_update(
+    x: np.ndarray,
+    P: np.ndarray,
+    z: np.ndarray,
+    measure_points,
+    R: np.ndarray,
+    shift_s: np.ndarray,
+    *,
+    valid: np.ndarray | None = None,
+    iterations: int = 2,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Iterated EKF update for pixel measurements taken at their own times.
+
+    Camera ``c`` of a row observed the drone ``shift_s[:, c]`` seconds after the state's
+    time, so (constant velocity over the offset) its pixel is ``h_c(x) = π_c(p + δ_c v)``
+    and ``H_c = [J_c, δ_c J_c]``, ``J_c`` the projection's Jacobian at the shifted point.
+    This is the update of "predict to each observation time, update, predict back" in one
+    step, exact for the constant-velocity mean; the process noise over a few milliseconds'
+    offset is neglected.
+
+    Parameters
+    ----------
+    x, P : (N, 6), (N, 6, 6) predicted states ``[p, v]`` and covariances at the state time.
+    z : (N, 2C) measured ideal pixels, camera by camera; entries where ``valid`` is False are ignored.
+    measure_points : ``f(points (K, C, 3), rows (K,)) -> (h (K, 2C), J (K, 2C, 3))``, each camera's
+        pixel of its own point and the Jacobian w.r.t. that point.
+    R : (2C, 2C) or (N, 2C, 2C) measurement noise.
+    shift_s : (N, C) observation time minus state time (s).
+    valid : (N, 2C) bool, which entries exist (default: all).
+    iterations : linearisations (1 = plain EKF).
+
+    Returns
+    -------
+    (x, P, nis): posterior (Joseph form); NIS at the prediction.
+    """
+    n = x.shape[0]
+    shift2 = np.repeat(shift_s, 2, axis=1)[..., None]  # (N, 2C, 1)
+
+    def linearise(states: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        points = states[:, None, :3] + shift_s[rows][..., None] * states[:, None, 3:6]
+        h, J = measure_points(points, rows)
+        H = np.concatenate([J, J * shift2[rows]], axis=2)
+        if valid is not None:
+            H = np.where(valid[rows][..., None], H, 0.0)
+        return h, H
+
+    rows = np.arange(n)
+    h0, H0 = linearise(x, rows)
+    y0 = _masked(z - h0, valid)
+    x_post, P_post, nis = update(x, P, y0, H0, R)
+    for _ in range(max(1, iterations) - 1):
+        h, H = linearise(x_post, rows)
+        r = _masked(z - h, valid)
+        finite = np.all(np.isfinite(r), axis=1) & np.all(np.isfinite(H), axis=(1, 2))
+        if not np.any(finite):
+            break
+        sel = finite.nonzero()[0]
+        # y = z - h(x_i) - H (x_pred - x_i): the Gauss-Newton step written as a KF update
+        y = r[sel] - (H[sel] @ (x[sel] - x_post[sel])[..., None])[..., 0]
+        x_new, P_new, _ = update(x[sel], P[sel], y, H[sel], R[sel] if R.ndim == 3 else R)
+        x_post[sel], P_post[sel] = x_new, P_new
+    return x_post, P_post, nis

@@ -35,6 +35,7 @@ from geometry.triangulation import triangulate
 from tracker import imm, kalman
 from tracker.association import assign, gate_pairs_mahalanobis
 from tracker.config import TrackerConfig
+from tracker.pixel_noise import HUBER_K2, PixelNoiseEstimator, huber_inflation
 from tracker.motion import (acceleration_input, cv_process_noise, cv_transition, shrunk_acceleration, shrunk_turn_rate,
                             turn_rate_evidence)
 from tracker.swap import SWAP_DRIFT, SWAP_THRESHOLD, crossed_tracks_log_likelihood, cusum, swap_log_likelihood
@@ -56,6 +57,11 @@ _HEIR_RATIO = 0.5  # a removed ghost's heir must be this much nearer than any ot
 _RESTORE_MAX_GAP_SECS = 0.2  # a lost view's candidate must repeat within this time (tracker._restore_stereo)
 _XYZXYZ = np.array([0, 1, 2, 0, 1, 2])  # an acceleration's axis for each state entry
 _SWAP_YOUNG_FRAMES = 15  # tracks this young are probed for a crossed partner (tracker.swap)
+_TWO_POINT_WINDOW_S = 0.25  # births this recent may give a new birth its velocity (``_two_point_velocity``)
+_NOISE_REFRESH_S = 0.1  # data time between refreshes of the pixel-noise estimate
+_DEFAULT_PRIOR_WEIGHT = 20.0  # detections the default start of the pixel-noise estimate counts for
+_DEFAULT_CAMERA_WEIGHT = 10.0  # detections a camera needs before its estimate leaves the rig's pooled one
+_GIVEN_PRIOR_WEIGHT = 500.0  # both, when the user gives the noise (``pixel_sigma_px``)
 
 
 class MultiDroneTracker:
@@ -74,11 +80,30 @@ class MultiDroneTracker:
         self._gate2 = cfg.gate_chi2(2)
         self._gate3 = cfg.gate_chi2(3)
         self._gate6 = cfg.gate_chi2(6)
-        self._R_px = np.eye(2) * cfg.pixel_sigma_px**2
+        # Pixel noise per camera: estimated online from the innovations (``pixel_noise="auto"``,
+        # starting from ``pixel_sigma_px`` as a weak prior) or fixed at ``pixel_sigma_px``.
+        V = len(self._cameras)
+        # A value the user gives counts as a firm prior (the data still move it over hundreds
+        # of detections); the default start is a weak one, which the first tracks overrule.
+        self._noise = PixelNoiseEstimator(
+            V, prior_sigma_px=cfg.initial_pixel_sigma_px,
+            prior_weight=_GIVEN_PRIOR_WEIGHT if cfg.pixel_sigma_px is not None else _DEFAULT_PRIOR_WEIGHT,
+            camera_weight=_GIVEN_PRIOR_WEIGHT if cfg.pixel_sigma_px is not None else _DEFAULT_CAMERA_WEIGHT,
+        ) if cfg.pixel_noise == "auto" else None
+        self._sigma2 = np.full(V, cfg.initial_pixel_sigma_px**2)  # (V,) σ_c² in use (px²)
+        self._sigma2_uniform: float | None = float(self._sigma2[0])  # the common σ² while all cameras share it
+        self._noise_refresh_s: float | None = None  # data time of the last noise refresh
+        self._R_px = np.eye(2) * self._sigma2_uniform
+        self._view_shift: np.ndarray | None = None  # (V,) this frame's observation time minus frame time (s)
+        self._det_shift: dict[int, np.ndarray] = {}  # view -> (n,) per-detection offsets (s), when any
+        self._assigned_m2: np.ndarray | None = None  # (N, V) Mahalanobis² of each assigned detection
+        self._noise_obs: tuple | None = None  # this frame's (rows, views, innovations, A) for the noise estimate
+        # births of the last ``_TWO_POINT_WINDOW_S``: positions (m), covariances (m²), times (s)
+        self._recent_births = (np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0))
         self._view_bits = 1 << np.arange(len(self._cameras), dtype=np.int64)
         self._projector = _RigProjector(self._cameras)
         self._matcher = LeftoverMatcher(
-            self._cameras, pixel_sigma_px=cfg.pixel_sigma_px, gate_sigmas=cfg.epipolar_gate_sigmas,
+            self._cameras, pixel_sigma_px=cfg.initial_pixel_sigma_px, gate_sigmas=cfg.epipolar_gate_sigmas,
             min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m, size_ratio_sigma=cfg.size_ratio_sigma,
             size_range_m=(cfg.min_drone_size_m, cfg.max_drone_size_m),
         )
@@ -123,6 +148,7 @@ class MultiDroneTracker:
         merge = self._merge_split_views(track_dets, views, projections)
         self._restore_stereo(merge, views, projections, t)
         nis, nis_dof, masks = self._update(merge.update_dets, views, projections)
+        self._refresh_pixel_noise(t)
         masks = self._apply_merge(merge, masks, frame.frame, t, events)
         ids_assigned = self._tracks.ids.copy()
         self._pre_streak, self._pre_status = self._tracks.short_streak, self._tracks.status
@@ -243,14 +269,39 @@ class MultiDroneTracker:
     def _views(self, frame: FrameDetections) -> list[tuple[int, CameraDetections, np.ndarray]]:
         """(camera index, detections, ideal pixels) for each camera that delivered this frame."""
         out = []
+        view_shift = None
+        self._det_shift = {}
         for name, dets in frame.views.items():
             try:
                 v = self.rig.index(name)
             except (KeyError, InputError) as err:
                 raise InputError(f"frame {frame.frame}: unknown camera {name!r}; the rig has {list(self._names)}") from err
             out.append((v, dets, self._cameras[v].undistort(dets.centers_px)))
+            shift = self._observation_shift(frame, v, dets)
+            if shift is not None:
+                if view_shift is None:
+                    view_shift = np.zeros(len(self._cameras))
+                view_shift[v] = float(np.median(shift)) if shift.size else 0.0
+                self._det_shift[v] = shift
         out.sort(key=lambda item: item[0])
+        self._view_shift = view_shift
         return out
+
+    def _observation_shift(self, frame: FrameDetections, v: int, dets: CameraDetections) -> np.ndarray | None:
+        """(n,) exposure time of each detection of camera ``v`` minus the frame time (s), on the
+        rig's common clock (``obs_time_s`` or the frame time, plus the camera's
+        ``time_offset_s``); None when they all coincide with the frame time."""
+        offset = float(getattr(self._cameras[v], "time_offset_s", 0.0) or 0.0)
+        obs = getattr(dets, "obs_time_s", None)
+        if obs is None:
+            return None if offset == 0.0 else _full(len(dets), offset)
+        shift = np.asarray(obs, np.float64) - float(frame.time_s) + offset
+        if shift.shape != (len(dets),) or not np.all(np.isfinite(shift)):
+            raise InputError(f"frame {frame.frame}, camera {self._names[v]!r}: obs_time_s must be {len(dets)} finite "
+                             f"times (s), got {np.asarray(obs)!r}")
+        if not np.any(shift):
+            return None
+        return shift
 
     def _associate(self, views) -> tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
         """(N, V) index of the detection each track got from each view (-1: none), and the
@@ -261,6 +312,8 @@ class MultiDroneTracker:
         track_dets = _full((N, len(self._cameras)), -1, dtype=np.int64)
         projections: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._merged_var = None
+        self._assigned_m2 = None
+        self._noise_obs = None
         if N == 0:
             return track_dets, projections
         seen = [(v, ideal) for v, dets, ideal in views if len(dets)]
@@ -269,10 +322,22 @@ class MultiDroneTracker:
         # All images at once: rows are (view, track) pairs, columns all detections of the frame.
         P_pos = tr.P[:, :3, :3]
         seen_views = [v for v, _ in seen]
-        uv_v, J_v, depth_v = self._projector.project(seen_views, tr.x[:, :3])  # (V', N, ...)
+        if self._view_shift is None:
+            uv_v, J_v, depth_v = self._projector.project(seen_views, tr.x[:, :3])  # (V', N, ...)
+            A_v = (J_v @ P_pos[None]) @ np.ascontiguousarray(J_v.swapaxes(-1, -2))
+        else:  # each image predicted at its exposure time: p + δ v, covariance of that point
+            d = self._view_shift[seen_views][:, None, None]  # (V', 1, 1)
+            uv_v, J_v, depth_v = self._projector.project(seen_views, tr.x[None, :, :3] + d * tr.x[None, :, 3:])
+            P_pv = tr.P[:, :3, 3:]
+            P_eff = P_pos[None] + d[..., None] * (P_pv + P_pv.swapaxes(-1, -2))[None] + (d * d)[..., None] * tr.P[None, :, 3:, 3:]
+            A_v = (J_v @ P_eff) @ np.ascontiguousarray(J_v.swapaxes(-1, -2))
         uv = uv_v.reshape(-1, 2)
-        S_all = ((J_v @ P_pos[None]) @ np.ascontiguousarray(J_v.swapaxes(-1, -2))).reshape(-1, 2, 2)
-        S_inv, logdet, extent = _gating_inverse_2x2(S_all + self._R_px)
+        A_all = A_v.reshape(-1, 2, 2)  # (V' N, 2, 2) the state's part of each innovation covariance
+        if self._sigma2_uniform is not None:
+            S_all = A_all + self._R_px
+        else:
+            S_all = A_all + np.repeat(self._sigma2[seen_views], N)[:, None, None] * _EYE2
+        S_inv, logdet, extent = _gating_inverse_2x2(S_all)
         *_, centre, reach = self._projector.subset(seen_views)
         inside_v = (depth_v > _MIN_DEPTH_M) & (np.abs(uv_v - centre) <= reach).all(axis=-1)
         inside = inside_v.reshape(-1)
@@ -297,7 +362,15 @@ class MultiDroneTracker:
         miss = 2.0 * self._gate2 + max(float(top), 0.0) + 1.0
         mr, md = assign(ri, di, cost, miss_cost=miss, shape=(uv.shape[0], dets_px.shape[0]))
         view_local = mr // N
-        track_dets[mr - view_local * N, np.asarray(seen_views)[view_local]] = md - np.asarray(det_offset)[view_local]
+        track_rows, det_views = mr - view_local * N, np.asarray(seen_views)[view_local]
+        track_dets[track_rows, det_views] = md - np.asarray(det_offset)[view_local]
+        # Each assigned detection's Mahalanobis² (its update's robust weight) and, for the noise
+        # estimate, its innovation and the state's part of its covariance.
+        y = dets_px[md] - uv[mr]
+        m2 = np.einsum("ki,kij,kj->k", y, S_inv[mr], y)
+        self._assigned_m2 = _full((N, len(self._cameras)), np.nan)
+        self._assigned_m2[track_rows, det_views] = m2
+        self._noise_obs = (track_rows, det_views, y, A_all[mr]) if self._noise is not None else None
         self._merged_var = self._merged_blob_variance(ri, di, mr, md, uv, N, dets_px.shape[0], [v for v, _ in seen])
         return track_dets, projections
 
@@ -354,11 +427,7 @@ class MultiDroneTracker:
         first = (np.concatenate([projections[v][0] if whole else projections[v][0][rows] for v in cams], axis=1),
                  np.concatenate([projections[v][1] if whole else projections[v][1][rows] for v in cams], axis=1))
         measure = _stacked_projection([self._cameras[v] for v in cams])
-        R = _pixel_noise(2 * len(cams), self.config.pixel_sigma_px)
-        extra = None if self._merged_var is None else self._merged_var[:, cams] if whole \
-            else self._merged_var[np.ix_(rows, cams)]
-        if extra is not None and _any(extra > 0):
-            R = R + np.repeat(extra, 2, axis=1)[:, :, None] * np.eye(2 * len(cams))
+        R, isotropic = self._measurement_noise(cams, rows, whole)
         prior = self._tracks
         if self._imm is not None:
             x, P = self._tracks.x.copy(), self._tracks.P.copy()
@@ -376,9 +445,23 @@ class MultiDroneTracker:
             nis[rows] = np.sum(tr.mode_probs[rows] * nis_m, axis=1)  # prediction-weighted NIS
             self._tracks = tr.with_(x=x, P=P, model_x=mx, model_P=mP, mode_probs=mu)
             dof[rows] = 2 * got_rc.sum(axis=1)
+        elif self._view_shift is not None:  # images exposed off the frame time: each at its own time
+            shift = np.zeros((got_rc.shape[0], len(cams)))
+            for k, v in enumerate(cams):
+                per_det = self._det_shift.get(v)
+                if per_det is not None and per_det.size:
+                    idx = track_dets[:, v]
+                    shift[:, k] = np.where(idx >= 0, per_det[idx], 0.0)
+            x, P, nis = kalman.timed_iterated_update(self._tracks.x, self._tracks.P, z,
+                                                     _stacked_point_projection([self._cameras[v] for v in cams]), R,
+                                                     shift, valid=valid, iterations=self.config.iekf_iterations)
+            if not every:
+                nis[masks == 0] = np.nan
+            self._tracks = self._tracks.with_(x=x, P=P)
+            dof = 2 * got_rc.sum(axis=1)
         else:
             x, P, nis = kalman.iterated_update(self._tracks.x, self._tracks.P, z, measure, R, valid=valid, first=first,
-                                               iterations=self.config.iekf_iterations, isotropic_noise=R.ndim == 2)
+                                               iterations=self.config.iekf_iterations, isotropic_noise=isotropic)
             if not every:
                 nis[masks == 0] = np.nan  # (their identity update's NIS is 0 over no entries)
             self._tracks = self._tracks.with_(x=x, P=P)
@@ -393,6 +476,66 @@ class MultiDroneTracker:
                 self._adapt_process_noise(rows, nis[rows], dof[rows], missed=masks == 0,
                                           q_floor=None if q_floor is None else q_floor[rows])
         return nis, dof, masks
+
+    def _measurement_noise(self, cams: list[int], rows: np.ndarray, whole: bool) -> tuple[np.ndarray, bool]:
+        """The stacked pixel noise ``R`` of the update over cameras ``cams`` ((m, m) shared, or
+        (N', m, m) per track) and whether it is ``σ² I``.
+
+        Each camera's variance is its current estimate; a detection whose innovation lies
+        beyond the χ²₂ 99 % point has its variance inflated by ``sqrt(m² / k²)`` (Huber's
+        weight: a heavy-tailed detector error moves the track by a bounded amount); a
+        detection that may be two drones merged gets half their separation more
+        (``_merged_blob_variance``)."""
+        m = 2 * len(cams)
+        uniform = self._sigma2_uniform
+        var = None  # (N', C) per-track variances, when they differ from the cameras'
+        m2 = self._assigned_m2
+        if m2 is not None:
+            m2 = m2[:, cams] if whole else m2[np.ix_(rows, cams)]
+            if _any(m2 > HUBER_K2):
+                var = huber_inflation(m2) * self._sigma2[cams]
+        extra = None if self._merged_var is None else self._merged_var[:, cams] if whole \
+            else self._merged_var[np.ix_(rows, cams)]
+        if extra is not None and _any(extra > 0):
+            var = (self._sigma2[cams] if var is None else var) + extra
+        if var is not None:
+            return np.repeat(var, 2, axis=1)[:, :, None] * np.eye(m), False
+        if uniform is not None:
+            return _pixel_noise(m, math.sqrt(uniform)), True
+        return np.diag(np.repeat(self._sigma2[cams], 2)), False
+
+    def _refresh_pixel_noise(self, t: float) -> None:
+        """Feed this frame's innovations of confirmed tracks to the pixel-noise estimate
+        (at most every ``_NOISE_REFRESH_S`` of data time: the estimate needs many samples, not
+        every frame's) and put the new per-camera σ² to use in the gates, updates and matcher."""
+        if self._noise is None or self._noise_obs is None:
+            return
+        if self._noise_refresh_s is not None and t - self._noise_refresh_s < _NOISE_REFRESH_S:
+            return
+        rows, views, y, A = self._noise_obs
+        tr = self._tracks
+        # Confirmed tracks only (a tentative one may be clutter). Manoeuvring ones stay in: their
+        # larger state part A is in the model, and leaving them out would bias the estimate low
+        # (an estimate below the truth raises the NIS, which raises the manoeuvre level).
+        calm = tr.status[rows] != _TENTATIVE
+        if self._merged_var is not None:
+            calm &= self._merged_var[rows, views] <= 0
+        self._noise.observe(t, views[calm], y[calm], A[calm])
+        self._noise_refresh_s = t
+        self._set_pixel_variance(self._noise.variance_px2)
+
+    def _set_pixel_variance(self, var: np.ndarray) -> None:
+        self._sigma2 = np.array(var, np.float64)
+        self._sigma2_uniform = float(var[0]) if np.all(var == var[0]) else None
+        if self._sigma2_uniform is not None:
+            self._R_px = np.eye(2) * self._sigma2_uniform
+        self._matcher.set_pixel_sigma(float(np.sqrt(self._sigma2.max())))
+
+    @property
+    def pixel_sigma_px(self) -> dict[str, float]:
+        """Camera name -> the detection noise (px per axis) the tracker uses now (estimated
+        with ``pixel_noise="auto"``)."""
+        return {name: float(math.sqrt(v)) for name, v in zip(self._names, self._sigma2)}
 
     def _update_acceleration(self, prior: TrackTable, stereo: np.ndarray) -> np.ndarray:
         """Refresh each track's running acceleration (and turn-rate) estimate; returns (N,)
@@ -1171,6 +1314,8 @@ class MultiDroneTracker:
             self._shelve(self._tracks.select(removed & (self._tracks.status != _TENTATIVE)), t)
             self._tracks = self._tracks.select(~removed)
         pos, cov, det = cand.positions_world[keep], cand.covariances[keep], det[keep]
+        if self._det_shift:
+            cov = self._skew_inflated(pos, cov, det, leftovers)
         n = pos.shape[0]
         ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
         self._next_id += n
@@ -1179,6 +1324,7 @@ class MultiDroneTracker:
         P = np.zeros((n, 6, 6))
         P[:, :3, :3] = cov
         P[:, 3:, 3:] = np.eye(3) * self.config.init_speed_std_mps**2
+        self._two_point_velocity(x, P, t)
         born = TrackTable(ids=ids, x=x, P=P, status=_full(n, _TENTATIVE, np.int8),
                           born_s=_full(n, t), last_update_s=_full(n, t), hits=np.ones(n, np.int64),
                           n_frames=np.ones(n, np.int64), short_streak=np.zeros(n, np.int64),
@@ -1196,6 +1342,71 @@ class MultiDroneTracker:
                 name = self._names[v]
                 assignments[name][leftovers[v][det[k, v]]] = ids[k]
         return cand, n, removed
+
+    def _skew_inflated(self, pos: np.ndarray, cov: np.ndarray, det: np.ndarray, leftovers) -> np.ndarray:
+        """Triangulation covariances (n, 3, 3) of new pairs whose detections were exposed at
+        different times, widened for the drone's unknown motion between them.
+
+        The matcher triangulates as if the views were simultaneous; a drone moving at speed
+        ``s`` over a skew ``Δt`` shifts one view by about ``f s Δt / Z`` px, which triangulation
+        turns into a range error (amplified by range over baseline). Since a covariance of
+        isotropic pixel noise scales with ``σ²``, the pair's covariance is scaled by
+        ``(σ² + (f s Δt / Z)²) / σ²``, with ``s = 2 · init_speed_std_mps`` (the new track's own
+        velocity prior, at 2 σ)."""
+        n, V = det.shape
+        times = _full((n, V), np.nan)
+        for v in range(V):
+            shift = self._det_shift.get(v)
+            hit = det[:, v] >= 0
+            if not _any(hit):
+                continue
+            if shift is None:
+                times[hit, v] = 0.0
+            elif shift.size:
+                times[hit, v] = shift[leftovers[v][det[hit, v]]]
+        skew = np.nanmax(times, axis=1) - np.nanmin(times, axis=1)
+        if not _any(skew > 0):
+            return cov
+        focal = float(np.mean([c.focal_px for c in self._cameras]))
+        depth = np.maximum(np.linalg.norm(pos - self._matcher.centre, axis=1), _MIN_DEPTH_M)
+        motion_px = focal * 2.0 * self.config.init_speed_std_mps * skew / depth
+        sigma2 = float(self._sigma2.max())
+        return cov * (1.0 + motion_px * motion_px / sigma2)[:, None, None]
+
+    def _two_point_velocity(self, x: np.ndarray, P: np.ndarray, t: float) -> None:
+        """Start new tracks ``x (n, 6)``, ``P (n, 6, 6)`` (in place) with the velocity of two-point
+        differencing where an earlier birth fits.
+
+        A drone faster than the velocity prior (``init_speed_std_mps``) leaves its new track's
+        gate before the track is confirmed, and is born again a frame later a few metres on.
+        Births of the last ``_TWO_POINT_WINDOW_S`` are kept; a new one within reach of an
+        earlier one (``max_speed_mps`` × the interval plus 3 σ of both points; one to one, nearest
+        first) starts with their difference quotient as its velocity and that quotient's
+        covariance ``(C₁ + C₂) / Δt²`` plus an unmodelled 2 g over the interval."""
+        keep_from = t - _TWO_POINT_WINDOW_S
+        pos_o, cov_o, t_o = self._recent_births
+        live = t_o >= keep_from
+        if not np.all(live):
+            pos_o, cov_o, t_o = pos_o[live], cov_o[live], t_o[live]
+        earlier = t_o < t
+        if np.any(earlier) and x.shape[0]:
+            po, co, to = pos_o[earlier], cov_o[earlier], t_o[earlier]
+            dt = t - to  # (m,)
+            diff = x[:, None, :3] - po[None]  # (n, m, 3)
+            dist = np.linalg.norm(diff, axis=2)
+            spread = np.sqrt(np.trace(P[:, :3, :3], axis1=1, axis2=2)[:, None] + np.trace(co, axis1=1, axis2=2)[None])
+            reach = self.config.max_speed_mps * dt[None] + 3.0 * spread
+            r, c = np.nonzero(dist <= reach)
+            if r.size:
+                mr, mc = assign(r, c, dist[r, c] / reach[r, c], miss_cost=1.0)
+                for a, b in zip(mr, mc):
+                    step = dt[b]
+                    x[a, 3:] = diff[a, b] / step
+                    slack = (_MANOEUVRE_MPS2 * step) ** 2
+                    P[a, 3:, 3:] = (P[a, :3, :3] + co[b]) / (step * step) + np.eye(3) * slack
+                    P[a, :3, 3:] = P[a, 3:, :3] = P[a, :3, :3] / step  # the new point's error is in both
+        self._recent_births = (np.concatenate([pos_o, x[:, :3]]), np.concatenate([cov_o, P[:, :3, :3]]),
+                               np.concatenate([t_o, _full(x.shape[0], t)]))
 
     def _explained(self, positions: np.ndarray, covariances: np.ndarray, t: float) -> np.ndarray:
         """(K,) True where a candidate lies inside the 3D gate of a track observed this frame.
@@ -1286,6 +1497,21 @@ def _stacked_projection(cameras):
     return measure
 
 
+def _stacked_point_projection(cameras):
+    """Measurement function for ``kalman.timed_iterated_update``: camera ``k``'s ideal pixel of
+    its own point ``points[:, k]``, stacked."""
+
+    def measure(points: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        hs, Js = [], []
+        for k, cam in enumerate(cameras):
+            uv, J, _ = cam.project_ideal_jacobian(points[:, k])
+            hs.append(uv)
+            Js.append(J)
+        return np.concatenate(hs, axis=1), np.concatenate(Js, axis=1)
+
+    return measure
+
+
 def _gating_inverse_2x2(S: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inverse, log-determinant and the larger diagonal entry of SPD 2×2 matrices (N, 2, 2).
 
@@ -1352,7 +1578,8 @@ def _pixel_noise(m: int, sigma_px: float) -> np.ndarray:
 
 #: Flat indices into a (6, 6) covariance: velocity (x, x), (x, y), (y, y), (z, z).
 _VV_ENTRIES = np.array([21, 22, 28, 35])
-_ADJUGATE_2X2 = np.array([1.0, -1.0, -1.0, 1.0])  # flat (d, c, b, a) -> the adjugate of [[a, b], [c, d]]
+_ADJUGATE_2X2 = np.array([1.0, -1.0, -1.0, 1.0])
+_EYE2 = np.eye(2)  # flat (d, c, b, a) -> the adjugate of [[a, b], [c, d]]
 _STATUS_OF_UPDATED = np.array([_COASTING, _CONFIRMED], np.int8)  # a confirmed-like track's status, by update
 _POS_VEL_NORMS = np.repeat(np.eye(2), 3, axis=0)  # (6, 2): squared state -> |p|², |v|²
 #: Columns of a track's motion estimates, which a restart forgets.

@@ -52,19 +52,24 @@ class LeftoverMatcher:
         self._cameras = tuple(cameras)
         self._projections = np.stack([c.projection for c in cameras])
         self.pairs = [(a, b, fundamental_matrix(cameras[a], cameras[b])) for a, b in combinations(range(len(cameras)), 2)]
-        self._sigma = pixel_sigma_px
         self._size_sigma = size_ratio_sigma
         self._size_range_m = (float(size_range_m[0]), float(size_range_m[1]))
         self._epi_gate_sigmas = gate_sigmas
-        self.epipolar_sigma_px = pixel_sigma_px * np.sqrt(2.0)  # std of a true pair's symmetric epipolar distance
         self.epipolar_gate2 = gate_sigmas**2  # gate on (distance / epipolar_sigma_px)²
-        self._epi_gate_px = gate_sigmas * pixel_sigma_px * np.sqrt(2.0)
-        self.epipolar_gate_px = self._epi_gate_px  # a true pair's symmetric epipolar distance is below this (px)
+        self.set_pixel_sigma(pixel_sigma_px)
         # Third views are gated on the Mahalanobis distance of the reprojection (2 dof).
         self._reproj_gate2 = gate_sigmas**2
         self._range = (min_range_m, max_range_m)
         self._center = np.mean([c.center_world for c in cameras], axis=0)
         self.centre = self._center  # (3,) rig centre (mean camera centre), m
+
+    def set_pixel_sigma(self, pixel_sigma_px: float) -> None:
+        """Use ``pixel_sigma_px`` (px per axis, the largest of the cameras' when they differ) for the
+        epipolar gates and the triangulation covariances from now on."""
+        self._sigma = float(pixel_sigma_px)
+        self.epipolar_sigma_px = self._sigma * np.sqrt(2.0)  # std of a true pair's symmetric epipolar distance
+        self._epi_gate_px = self._epi_gate_sigmas * self.epipolar_sigma_px
+        self.epipolar_gate_px = self._epi_gate_px  # a true pair's symmetric epipolar distance is below this (px)
 
     def match(self, ideal_px: Sequence[np.ndarray | None], sizes_px: Sequence[np.ndarray | None] | None = None) -> StereoCandidates:
         """Candidates from per-view leftovers ``ideal_px[v]`` ((n_v, 2) ideal pixels or None).

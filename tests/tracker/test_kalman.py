@@ -410,3 +410,31 @@ def test_the_isotropic_noise_shortcut_relinearises_the_same_rows():
         np.testing.assert_array_equal(g, w)
     once = kalman.iterated_update(x, P, z, measure, R_PX, iterations=1)
     assert not np.allclose(once[0], want[0])  # some rows were relinearised
+
+
+def test_timed_update_equals_predicting_to_the_observation_and_back() -> None:
+    # One camera observed 12 ms after the state time: the timed update must give the same
+    # posterior as predicting to the observation time (no process noise over the offset),
+    # updating there, and predicting back.
+    rig = parallel_stereo_rig(baseline_m=1.0, focal_px=900.0, width=1280, height=720)
+    cam = rig.cameras[0]
+    rng = np.random.default_rng(5)
+    x = np.array([[0.3, 10.0, 0.5, 4.0, -1.0, 0.5]])
+    P = np.diag([0.04, 0.2, 0.04, 1.0, 1.0, 1.0])[None] + 0.01
+    delta = 0.012
+    z = cam.project_ideal(x[:, :3] + delta * x[:, 3:]) + rng.normal(0.0, 0.5, (1, 2))
+    R = np.eye(2) * 0.25
+
+    def measure_points(points, rows):
+        uv, J, _ = cam.project_ideal_jacobian(points[:, 0])
+        return uv, J
+
+    xt, Pt, _ = kalman.timed_iterated_update(x, P, z, measure_points, R, np.array([[delta]]), iterations=1)
+    F = cv_transition(delta)
+    xs, Ps = x @ F.T, F @ P @ F.T  # at the observation time
+    uv, J, _ = cam.project_ideal_jacobian(xs[:, :3])
+    H = np.concatenate([J, np.zeros((1, 2, 3))], axis=2)
+    xu, Pu, _ = kalman.update(xs, Ps, z - uv, H, R)
+    Fb = cv_transition(-delta)
+    np.testing.assert_allclose(xt, xu @ Fb.T, atol=1e-9)
+    np.testing.assert_allclose(Pt, Fb @ Pu @ Fb.T, atol=1e-9)
