@@ -12,6 +12,7 @@ centre, ``K`` inverse, Rodrigues vector) are computed once in ``__post_init__``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -51,6 +52,19 @@ def _positive_int(value: object, field: str) -> int:
     if not ok or value <= 0:  # type: ignore[operator]
         raise InputError(f"{field}: must be a positive integer, got {value!r}")
     return int(value)  # type: ignore[arg-type]
+
+
+def _finite_seconds(value: object, field: str) -> float:
+    """``value`` as a float number of seconds; a bool, non-number or non-finite is an error."""
+    seconds = math.nan
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_)):
+        try:
+            seconds = float(value)
+        except OverflowError:  # an int beyond float range
+            pass
+    if not math.isfinite(seconds):
+        raise InputError(f"{field}: must be a finite number of seconds, got {value!r}")
+    return seconds
 
 
 def _check_K(K: np.ndarray) -> None:
@@ -98,6 +112,9 @@ class Camera:
         World-to-camera translation (m): ``x_cam = R @ X_world + t``.
     fps : float or None
         Frame rate of this camera, if known.
+    time_offset_s : float
+        Seconds added to this camera's recorded times (detections.csv ``time`` and
+        ``t_obs``) to bring them onto the rig's common clock; 0 for a synchronised rig.
 
     Raises
     ------
@@ -119,6 +136,7 @@ class Camera:
     R: np.ndarray
     t: np.ndarray
     fps: float | None = None
+    time_offset_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -146,6 +164,7 @@ class Camera:
             if isinstance(fps, bool) or not isinstance(fps, (int, float, np.number)) or not np.isfinite(fps) or fps <= 0:
                 raise InputError(f"fps: must be a positive number or null, got {fps!r}")
             put(self, "fps", float(fps))
+        put(self, "time_offset_s", _finite_seconds(self.time_offset_s, "time_offset_s"))
         self._cache_derived()
 
     def _cache_derived(self) -> None:
@@ -176,6 +195,7 @@ class Camera:
             and self.width == other.width
             and self.height == other.height
             and self.fps == other.fps
+            and self.time_offset_s == other.time_offset_s
             and all(np.array_equal(getattr(self, f), getattr(other, f)) for f in ("K", "dist", "R", "t"))
         )
 

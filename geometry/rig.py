@@ -2,7 +2,9 @@
 
 The file format is specified in ``shared/spec/formats.md``: one JSON object with a
 ``cameras`` list; each camera has ``name``, ``width``, ``height``, ``K`` (3x3), ``R``
-(3x3), ``t`` (3) and optionally ``dist`` (empty, or 4/5/8/12/14 numbers) and ``fps``.
+(3x3), ``t`` (3) and optionally ``dist`` (empty, or 4/5/8/12/14 numbers), ``fps`` and
+``time_offset_s`` (seconds added to the camera's recorded times to put them on the rig's
+common clock; absent means 0, and :func:`rig_to_dict` writes it only when non-zero).
 Unknown keys are allowed and ignored. Every error is one ``InputError`` line naming the
 file, the camera (index and name) and the field, e.g.
 ``rig.json: cameras[1] (right): K: singular matrix (det=0)``.
@@ -134,6 +136,7 @@ def _camera_from_dict(entry: Any, where: str) -> Camera:
             R=_array(entry["R"], "R", (3, 3)),
             t=_array(entry["t"], "t", (3,)),
             fps=fps,
+            time_offset_s=entry.get("time_offset_s", 0.0),
         )
     except InputError as err:
         raise InputError(f"{where}: {err}") from err
@@ -188,6 +191,8 @@ def rig_to_dict(rig: Rig) -> dict[str, Any]:
         }
         if cam.fps is not None:
             entry["fps"] = cam.fps
+        if cam.time_offset_s != 0.0:
+            entry["time_offset_s"] = cam.time_offset_s
         out.append(entry)
     return {"cameras": out}
 

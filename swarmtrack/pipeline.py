@@ -118,6 +118,8 @@ def frames_from_table(rig: Rig, detections, *, n_frames: int, fps: float, droppe
 
     Every frame ``0..n_frames-1`` is yielded at ``time = frame / fps`` unless the table
     gives its time; a camera listed in ``dropped`` for a frame is absent from that frame.
+    A table with a ``t_obs_s`` attribute ((D,) exposure times, s) passes each view its
+    rows' times as ``obs_time_s``.
     """
     frame = np.asarray(detections.frame)
     names = list(rig.names)
@@ -127,6 +129,8 @@ def frames_from_table(rig: Rig, detections, *, n_frames: int, fps: float, droppe
     frame, cam_index = frame[order], cam_index[order]
     centers, sizes, scores = detections.centers_px[order], detections.sizes_px[order], detections.scores[order]
     times = np.asarray(detections.time_s)[order]
+    t_obs = getattr(detections, "t_obs_s", None)
+    obs = None if t_obs is None else np.asarray(t_obs, dtype=np.float64)[order]
     V = len(names)
     cuts = np.searchsorted(frame * V + cam_index, np.arange(n_frames * V + 1))
     dropped_sets = {c: set(v) for c, v in (dropped or {}).items()}
@@ -139,7 +143,7 @@ def frames_from_table(rig: Rig, detections, *, n_frames: int, fps: float, droppe
             lo, hi = cuts[f * V + c], cuts[f * V + c + 1]
             if hi > lo:
                 t = float(times[lo])
-            views[name] = CameraDetections(centers[lo:hi], sizes[lo:hi], scores[lo:hi])
+            views[name] = CameraDetections(centers[lo:hi], sizes[lo:hi], scores[lo:hi], None if obs is None else obs[lo:hi])
         yield FrameDetections(frame=f, time_s=t, views=views)
 
 

@@ -27,11 +27,16 @@ class CameraDetections:
     centers_px : (N, 2) float, raw image pixels (box centres).
     sizes_px : (N, 2) float, box width and height in pixels (0 for points).
     scores : (N,) float in [0, 1].
+    obs_time_s : (N,) float64 exposure time of each detection (s) as the camera recorded
+        it (detections.csv ``t_obs``), or None when not known (then the frame's time is
+        the exposure time). The camera's ``time_offset_s`` is not applied here: the
+        tracker adds it to put these times on the rig's common clock.
     """
 
     centers_px: np.ndarray
     sizes_px: np.ndarray
     scores: np.ndarray
+    obs_time_s: np.ndarray | None = None
 
     @staticmethod
     def empty() -> "CameraDetections":

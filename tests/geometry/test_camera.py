@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -58,6 +60,12 @@ def test_valid_camera_stores_readonly_float_copies() -> None:
         (dict(fps=0.0), "fps"),
         (dict(fps=float("nan")), "fps"),
         (dict(name=""), "name"),
+        (dict(time_offset_s=float("nan")), "^time_offset_s: must be a finite number of seconds, got nan"),
+        (dict(time_offset_s=-np.inf), "^time_offset_s: must be a finite number"),
+        (dict(time_offset_s=True), "^time_offset_s: .*got True"),
+        (dict(time_offset_s="0.5"), "^time_offset_s: .*got '0.5'"),
+        (dict(time_offset_s=None), "^time_offset_s: .*got None"),
+        (dict(time_offset_s=10**400), "^time_offset_s: must be a finite number"),
     ],
 )
 def test_invalid_fields_raise_input_error_naming_the_field(over: dict, field: str) -> None:
@@ -94,6 +102,17 @@ def test_equality_compares_fields() -> None:
     assert make_camera() == make_camera()
     assert make_camera() != make_camera(MODERATE_DIST)
     assert make_camera() != make_camera(name="other")
+
+
+def test_time_offset_defaults_to_zero_and_counts_in_equality() -> None:
+    cam = Camera(**_fields())
+    assert cam.time_offset_s == 0.0 and isinstance(cam.time_offset_s, float)
+    late = Camera(**_fields(time_offset_s=np.float32(0.25)))
+    assert late.time_offset_s == 0.25 and type(late.time_offset_s) is float
+    assert Camera(**_fields(time_offset_s=-2)).time_offset_s == -2.0
+    assert late != cam and late == Camera(**_fields(time_offset_s=0.25))
+    assert dataclasses.replace(late, time_offset_s=0) == cam
+    np.testing.assert_array_equal(late.project(np.array([[0.0, 0.0, 5.0]])), cam.project(np.array([[0.0, 0.0, 5.0]])))
 
 
 # ----------------------------------------------------------------------- projection

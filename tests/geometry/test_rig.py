@@ -72,6 +72,38 @@ def test_save_then_load_round_trips_exactly(tmp_path: Path) -> None:
     assert [p.name for p in path.parent.iterdir()] == ["out.json"]  # no temp file left
 
 
+def test_time_offset_is_read_and_round_trips(tmp_path: Path) -> None:
+    data = copy.deepcopy(SPEC_EXAMPLE)
+    data["cameras"][1]["time_offset_s"] = -0.0125
+    rig = load_rig(_write(tmp_path, data))
+    assert rig.camera("right").time_offset_s == -0.0125
+    assert rig.camera("left").time_offset_s == 0.0  # absent: on the common clock
+    saved = rig_to_dict(rig)
+    assert "time_offset_s" not in saved["cameras"][0]
+    assert saved["cameras"][1]["time_offset_s"] == -0.0125
+    assert rig_from_dict(saved) == rig
+    save_rig(rig, tmp_path / "out.json")
+    assert load_rig(tmp_path / "out.json") == rig
+    assert load_rig(tmp_path / "out.json") != load_rig(_write(tmp_path, SPEC_EXAMPLE))  # the offset matters
+
+
+def test_rig_without_offsets_is_written_as_before(tmp_path: Path) -> None:
+    rig = load_rig(_write(tmp_path, SPEC_EXAMPLE))
+    # the keys and values of the rig file as it was before time_offset_s existed
+    keys = ["name", "width", "height", "K", "dist", "R", "t"]
+    want = {"cameras": [{k: SPEC_EXAMPLE["cameras"][0].get(k) for k in keys + ["fps"]},
+                        {**{k: SPEC_EXAMPLE["cameras"][1].get(k) for k in keys}, "dist": []}]}
+    assert rig_to_dict(rig) == want
+    save_rig(rig, tmp_path / "a.json")
+    first = (tmp_path / "a.json").read_bytes()
+    assert b"time_offset_s" not in first
+    save_rig(load_rig(tmp_path / "a.json"), tmp_path / "b.json")
+    assert (tmp_path / "b.json").read_bytes() == first
+    data = copy.deepcopy(SPEC_EXAMPLE)
+    data["cameras"][0]["time_offset_s"] = 0  # an explicit zero is the same rig and is not written back
+    assert rig_to_dict(load_rig(_write(tmp_path, data))) == want
+
+
 def test_save_replaces_an_existing_file(tmp_path: Path) -> None:
     path = tmp_path / "rig.json"
     path.write_text("old")
@@ -124,6 +156,11 @@ def _delete(cam: int, key: str):  # type: ignore[no-untyped-def]
         (_set(0, "height", "1080"), r"cameras\[0\] \(left\): height: must be a positive integer"),
         (_set(0, "fps", -30), r"cameras\[0\] \(left\): fps"),
         (_set(0, "fps", "30"), r"cameras\[0\] \(left\): fps"),
+        (_set(1, "time_offset_s", "0.5"), r"cameras\[1\] \(right\): time_offset_s: must be a finite number of seconds, got '0.5'"),
+        (_set(1, "time_offset_s", True), r"cameras\[1\] \(right\): time_offset_s: must be a finite number of seconds, got True"),
+        (_set(0, "time_offset_s", None), r"cameras\[0\] \(left\): time_offset_s: must be a finite number of seconds, got None"),
+        (_set(0, "time_offset_s", float("nan")), r"cameras\[0\] \(left\): time_offset_s: must be a finite number of seconds, got nan"),
+        (_set(0, "time_offset_s", [0.1]), r"cameras\[0\] \(left\): time_offset_s: must be a finite number"),
         (_delete(1, "R"), r"cameras\[1\] \(right\): R: missing required field"),
         (_delete(0, "width"), r"cameras\[0\] \(left\): width: missing required field"),
         (_delete(1, "name"), r"cameras\[1\]: name: missing required field"),

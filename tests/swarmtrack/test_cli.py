@@ -106,6 +106,26 @@ def test_time_going_backwards_within_a_camera(tmp_path: Path, flight: Path) -> N
     _assert_one_line_error(_bad_run(tmp_path, flight, detections=text), "detections.csv", "time")
 
 
+@pytest.mark.parametrize("bad, needle", [("nan", "finite"), ("-1000.0", "back in time")])
+def test_bad_t_obs_names_file_row_and_field(tmp_path: Path, flight: Path, bad: str, needle: str) -> None:
+    lines = _detections_text(flight)
+    t_col = lines[0].split(",").index("time")
+    with_t_obs = [lines[0] + ",t_obs"] + [line + "," + line.split(",")[t_col] for line in lines[1:]]
+    with_t_obs[7] = with_t_obs[7].rsplit(",", 1)[0] + "," + bad
+    r = _bad_run(tmp_path, flight, detections="\n".join(with_t_obs) + "\n")
+    _assert_one_line_error(r, "detections.csv:8", "t_obs", needle)
+
+
+def test_t_obs_equal_to_time_tracks_as_without_it(tmp_path: Path, flight: Path) -> None:
+    lines = _detections_text(flight)
+    t_col = lines[0].split(",").index("time")
+    (tmp_path / "d.csv").write_text("\n".join([lines[0] + ",t_obs"] + [line + "," + line.split(",")[t_col] for line in lines[1:]]) + "\n")
+    for name, det in (("a.csv", flight / "detections.csv"), ("b.csv", tmp_path / "d.csv")):
+        assert main(["track", "--rig", str(flight / "rig.json"), "--detections", str(det), "--out", str(tmp_path / name),
+                     "--progress", "off"]) == 0
+    assert (tmp_path / "b.csv").read_text() == (tmp_path / "a.csv").read_text()
+
+
 def test_rig_errors(tmp_path: Path, flight: Path) -> None:
     rig = json.loads((flight / "rig.json").read_text())
     dup = json.loads(json.dumps(rig))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -358,6 +359,235 @@ def test_round_trip_and_parsers_agree(tmp_path_factory: pytest.TempPathFactory, 
     for name in ("time_s", "centers_px", "sizes_px", "scores", "line"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
     assert sum(len(v) for f in fast.frames() for v in f.views.values()) == n
+
+
+# ----------------------------------------------------------------------------- t_obs and camera clocks
+
+
+def clocked_rig(names: tuple[str, ...] = ("left", "right"), *, fps: dict | None = None, offsets: dict | None = None) -> Rig:
+    """``make_rig`` with some cameras' ``fps`` and ``time_offset_s`` set."""
+    fps, offsets = fps or {}, offsets or {}
+    return Rig(tuple(dataclasses.replace(cam, fps=fps.get(cam.name), time_offset_s=offsets.get(cam.name, 0.0))
+                     for cam in make_rig(names)))
+
+
+def with_t_obs(lines: list[str], values: list[str]) -> list[str]:
+    """Append a ``t_obs`` column (header line first) to the lines of a detections file."""
+    return [lines[0] + ",t_obs"] + [f"{line},{value}" for line, value in zip(lines[1:], values)]
+
+
+def test_t_obs_round_trips_at_full_precision(tmp_path: Path) -> None:
+    rig = make_rig(("left", "right", "top"))
+    rng = np.random.default_rng(20)
+    det = random_detections(rng, rig.names, 300, 30)
+    det["t_obs_s"] = det["time_s"] + rng.uniform(-0.01, 0.01, 300)  # within one frame (1/30 s) of the frame
+    shuffle = rng.permutation(300)
+    det = {k: np.asarray(v)[shuffle] for k, v in det.items()}
+    write_detections(tmp_path / "d.csv", det, rig)
+    assert (tmp_path / "d.csv").read_text().splitlines()[0] == SPEC_DETECTIONS + ",class,truth_id,t_obs"
+    got = read_detections(tmp_path / "d.csv", rig)
+    index = np.array([rig.names.index(c) for c in det["camera"]])
+    order = brute_force_sorted(det["frame"], index)
+    np.testing.assert_array_equal(got.t_obs, det["t_obs_s"][order])  # every digit survives
+    assert not got.t_obs.flags.writeable
+    seen = []
+    for frame in got.frames(rig):
+        for name, view in frame.views.items():
+            assert view.obs_time_s is not None and view.obs_time_s.shape == (len(view),)
+            seen.append(view.obs_time_s)
+    np.testing.assert_array_equal(np.concatenate(seen), got.t_obs)
+
+
+def test_t_obs_absent_is_none_and_output_unchanged(tmp_path: Path) -> None:
+    rig = make_rig()
+    cols = {"frame": [3], "time_s": [0.1], "camera": ["right"], "centers_px": [[1.5, 2.25]], "sizes_px": [[3, 4]], "scores": [0.5]}
+    write_detections(tmp_path / "a.csv", cols, rig)
+    write_detections(tmp_path / "b.csv", {**cols, "t_obs_s": None}, rig)
+    want = SPEC_DETECTIONS + "\n3,0.100000,right,1.5000,2.2500,3.0000,4.0000,0.500000\n"
+    assert (tmp_path / "a.csv").read_text() == (tmp_path / "b.csv").read_text() == want
+    det = read_detections(tmp_path / "a.csv", rig)
+    assert det.t_obs is None
+    assert all(v.obs_time_s is None for f in det.frames(fill_gaps=True) for v in f.views.values())
+    write_detections(tmp_path / "c.csv", {**cols, "t_obs_s": [0.1 + 1e-9]}, rig)
+    assert (tmp_path / "c.csv").read_text() == want.replace("\n", ",t_obs\n", 1).rstrip("\n") + f",{0.1 + 1e-9!r}\n"
+
+
+def test_write_detections_rejects_bad_t_obs(tmp_path: Path) -> None:
+    rig = make_rig()
+    det = random_detections(np.random.default_rng(21), rig.names, 4, 2)
+    with pytest.raises(ValueError, match="t_obs_s"):
+        write_detections(tmp_path / "d.csv", {**det, "t_obs_s": np.array([0.0, np.nan, 0.0, 0.0])}, rig)
+    with pytest.raises(ValueError, match="t_obs_s"):
+        write_detections(tmp_path / "d.csv", {**det, "t_obs_s": np.zeros(3)}, rig)
+    assert not list(tmp_path.iterdir())
+
+
+def test_t_obs_table_object_and_frames_from_table(tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from swarmtrack.pipeline import frames_from_table
+
+    rig = make_rig()
+    rng = np.random.default_rng(22)
+    det = random_detections(rng, rig.names, 40, 6)
+    det["t_obs_s"] = det["time_s"] + rng.uniform(0, 0.005, 40)
+    table = SimpleNamespace(**det)
+    write_detections(tmp_path / "d.csv", table, rig)
+    from_file = {(f.frame, name): v.obs_time_s for f in read_detections(tmp_path / "d.csv", rig).frames() for name, v in f.views.items()}
+    from_table = {(f.frame, name): v.obs_time_s for f in frames_from_table(rig, table, n_frames=6, fps=30.0) for name, v in f.views.items()}
+    for key, obs in from_file.items():
+        np.testing.assert_array_equal(from_table[key], obs)
+    del table.t_obs_s
+    assert all(v.obs_time_s is None for f in frames_from_table(rig, table, n_frames=6, fps=30.0) for v in f.views.values())
+
+
+# Frames 0..9 at 10 fps for camera left; line k + 2 holds frame k.
+TEN_FRAMES = [SPEC_DETECTIONS] + [f"{k},{k / 10},left,1,1,0,0,1" for k in range(10)]
+TEN_T_OBS = [repr(k / 10) for k in range(10)]
+
+T_OBS_ERRORS = [
+    # (lines, rig, line, fragments)
+    (with_t_obs(BASE_DETECTIONS, ["0.0", "0.0", "nan", "0.1"]), make_rig(), 4, ["finite", "nan"]),
+    (with_t_obs(BASE_DETECTIONS, ["0.0", "-inf", "0.1", "0.1"]), make_rig(), 3, ["finite", "-inf"]),
+    (with_t_obs(BASE_DETECTIONS, ["0.0", "0.0", "0.1", "soon"]), make_rig(), 5, ["'soon'"]),
+    # 0.25 s back after 0.9 s: more than the median step of 0.1 s (no rig fps)
+    (with_t_obs(TEN_FRAMES + ["10,1.0,left,1,1,0,0,1"], TEN_T_OBS + ["0.65"]), make_rig(), 12,
+     ["back in time", "'left'", "frame 10", "frame 9 (line 11)", "median"]),
+    # with the rig's 25 fps the interval is 0.04 s, so 0.05 s back is too much
+    (with_t_obs(TEN_FRAMES + ["10,1.0,left,1,1,0,0,1"], TEN_T_OBS + ["0.85"]), clocked_rig(fps={"left": 25.0}), 12,
+     ["back in time", "0.04 s", "fps"]),
+    # within one frame: the earlier row of the same frame counts too
+    (with_t_obs(TEN_FRAMES[:3] + ["1,0.1,left,2,2,0,0,1"], ["0.0", "0.1", "-0.2"]), make_rig(), 4, ["frame 1 (line 3)"]),
+]
+
+
+@pytest.mark.parametrize(("lines", "rig", "line", "fragments"), T_OBS_ERRORS)
+def test_t_obs_errors_name_file_line_and_field(tmp_path: Path, lines: list[str], rig: Rig, line: int, fragments: list[str]) -> None:
+    path = write_lines(tmp_path / "dets.csv", lines)
+    with pytest.raises(InputError) as info:
+        read_detections(path, rig)
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"{path}:{line}: field t_obs: ")
+    for fragment in fragments:
+        assert fragment in message
+
+
+def test_t_obs_may_fall_back_up_to_one_frame_interval(tmp_path: Path) -> None:
+    # a fall of 0.08 s after 0.9 s: within the median step (0.1 s) and within 1/fps at 10 fps ...
+    lines = with_t_obs(TEN_FRAMES + ["10,1.0,left,1,1,0,0,1"], TEN_T_OBS + ["0.82"])
+    det = read_detections(write_lines(tmp_path / "d.csv", lines), make_rig())
+    assert det.t_obs[-1] == 0.82
+    read_detections(tmp_path / "d.csv", clocked_rig(fps={"left": 10.0}))
+    # ... but more than 1/fps at 25 fps: the rig's fps wins over the median step
+    with pytest.raises(InputError, match=r"d\.csv:12: field t_obs: .*0\.04 s"):
+        read_detections(tmp_path / "d.csv", clocked_rig(fps={"left": 25.0}))
+    # a second camera's own times do not count against the first
+    other = with_t_obs(TEN_FRAMES + ["9,0.9,right,1,1,0,0,1"], TEN_T_OBS + ["0.0"])
+    assert read_detections(write_lines(tmp_path / "e.csv", other), make_rig()).t_obs.min() == 0.0
+
+
+def test_frame_times_are_checked_on_the_rig_clock(tmp_path: Path) -> None:
+    # right's clock reads 100 s ahead: its rows' time 100.0 is 0.0 on the rig clock
+    lines = [SPEC_DETECTIONS, "0,0.0,left,1,1,0,0,1", "0,100.0,right,1,1,0,0,1", "1,0.1,left,1,1,0,0,1"]
+    path = write_lines(tmp_path / "d.csv", lines)
+    with pytest.raises(InputError, match=r"d\.csv:4: field time: frame 1 .*earlier than frame 0"):
+        read_detections(path, make_rig())
+    det = read_detections(path, clocked_rig(offsets={"right": -100.0}))
+    assert det.camera_time_offset_s == (0.0, -100.0)
+    late = lines[:3] + ["1,0.1,left,1,1,0,0,1", "2,100.15,right,1,1,0,0,1", "3,0.12,left,1,1,0,0,1"]
+    with pytest.raises(InputError, match=r"d\.csv:6: field time: frame 3 is at 0\.12 s .*rig clock.*frame 2"):
+        read_detections(write_lines(path, late), clocked_rig(offsets={"right": -100.0}))
+
+
+# ------------------------------------------------------------- mixed-rate cameras
+
+STREAM_FPS = 60000 / 1001  # 59.94 frames per second
+
+
+def mixed_rate_file(tmp_path: Path, *, slow_fps: float, keep: float, assign=np.round, t_obs: bool = True, frame_stride: int = 1):
+    """A 59.94 fps camera ``fast`` with a row in every ``frame_stride``-th frame, and a
+    camera ``slow`` exposing every ``1/slow_fps`` s whose rows (a random ``keep`` share of
+    its exposures) sit in frame ``assign(exposure * 59.94)``. Its exposure time is the
+    rows' ``t_obs`` (``time`` is then the frame's), or without ``t_obs`` their ``time``.
+
+    Returns the path, the slow camera's exposure frames (nearest frame of every exposure)
+    and the frames of its rows.
+    """
+    rng = np.random.default_rng(23)
+    n_frames = 120
+    fast_frames = np.arange(0, n_frames, frame_stride)
+    exposure = np.arange(0.0, (n_frames - 2) / STREAM_FPS, 1.0 / slow_fps)
+    kept = rng.random(exposure.size) < keep
+    slow_frames = assign(exposure[kept] * STREAM_FPS).astype(np.int64)
+    frame = np.r_[fast_frames, slow_frames]
+    cols = {
+        "frame": frame,
+        "time_s": frame / STREAM_FPS if t_obs else np.r_[fast_frames / STREAM_FPS, exposure[kept]],
+        "camera": np.array(["fast"] * fast_frames.size + ["slow"] * slow_frames.size),
+        "centers_px": np.zeros((frame.size, 2)),
+        "sizes_px": np.zeros((frame.size, 2)),
+        "scores": np.ones(frame.size),
+    }
+    if t_obs:
+        cols["t_obs_s"] = np.r_[fast_frames / STREAM_FPS, exposure[kept]]
+    path = tmp_path / "mixed.csv"
+    write_detections(path, cols, make_rig(("fast", "slow")))
+    nearest = np.unique(np.round(exposure * STREAM_FPS).astype(np.int64))
+    return path, nearest, np.unique(slow_frames), np.unique(np.round(exposure[~kept] * STREAM_FPS).astype(np.int64))
+
+
+def slow_view_frames(path: Path, rig: Rig, **kw) -> list[int]:
+    frames = list(read_detections(path, rig).frames(rig, **kw))
+    assert all("fast" in f.views for f in frames)
+    return [f.frame for f in frames if "slow" in f.views]
+
+
+@pytest.mark.parametrize("t_obs", [True, False])
+def test_slow_camera_is_in_views_only_on_its_exposures(tmp_path: Path, t_obs: bool) -> None:
+    path, nearest, with_rows, _ = mixed_rate_file(tmp_path, slow_fps=25.0, keep=0.5, t_obs=t_obs)
+    assert 0 < with_rows.size < nearest.size  # some exposures saw nothing
+    got = slow_view_frames(path, clocked_rig(("fast", "slow"), fps={"slow": 25.0, "fast": STREAM_FPS}))
+    assert got == nearest.tolist()
+    # a rig without fps, or with the slow camera at the stream rate, keeps the synchronised rule
+    every = list(range(120))
+    assert slow_view_frames(path, make_rig(("fast", "slow"))) == every
+    assert slow_view_frames(path, clocked_rig(("fast", "slow"), fps={"slow": 58.0})) == every  # within 5 %
+
+
+def test_slow_camera_views_in_gap_frames(tmp_path: Path) -> None:
+    # the fast camera has rows only in even frames: odd frames are gaps, filled
+    path, nearest, _, _ = mixed_rate_file(tmp_path, slow_fps=25.0, keep=0.4, frame_stride=2)
+    rig = clocked_rig(("fast", "slow"), fps={"slow": 25.0})
+    assert slow_view_frames(path, rig, fill_gaps=True) == nearest.tolist()
+    det = read_detections(path, rig)
+    file_frames = set(det.frame_numbers.tolist())
+    assert slow_view_frames(path, rig) == [f for f in nearest.tolist() if f in file_frames]
+
+
+def test_slow_camera_exposure_is_not_shown_twice(tmp_path: Path) -> None:
+    # rows are put in the frame after their exposure (not the nearest): the frame nearest
+    # to such an exposure must not show the camera again with nothing seen
+    path, _, with_rows, missed = mixed_rate_file(tmp_path, slow_fps=25.0, keep=0.5, assign=np.ceil)
+    got = slow_view_frames(path, clocked_rig(("fast", "slow"), fps={"slow": 25.0}))
+    assert got == sorted(set(with_rows.tolist()) | set(missed.tolist()))
+
+
+@pytest.mark.parametrize("shifted", ["slow", "fast"])
+def test_slow_camera_schedule_is_on_the_rig_clock(tmp_path: Path, shifted: str) -> None:
+    # one camera's clock reads 0.5 s ahead: its rows' times are 0.5 s late, time_offset_s -0.5
+    path, nearest, _, _ = mixed_rate_file(tmp_path, slow_fps=25.0, keep=0.5)
+    lines = path.read_text().splitlines()
+    moved = [lines[0]]
+    for line in lines[1:]:
+        cells = line.split(",")
+        if cells[2] == shifted:
+            cells[1] = f"{float(cells[1]) + 0.5:.6f}"
+            cells[-1] = repr(float(cells[-1]) + 0.5)
+        moved.append(",".join(cells))
+    write_lines(path, moved)
+    rig = clocked_rig(("fast", "slow"), fps={"slow": 25.0}, offsets={shifted: -0.5})
+    assert slow_view_frames(path, rig) == nearest.tolist()
 
 
 # ----------------------------------------------------------------------------- truth
