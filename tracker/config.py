@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -13,7 +14,8 @@ from tracker.imm import ImmConfig
 _INT_FIELDS = ("confirm_hits", "confirm_window", "iekf_iterations")
 # Infinity is a meaningful setting for limits (never retire, no range limit), not for noises.
 _FINITE_FIELDS = ("pixel_sigma_px", "accel_std_mps2", "init_speed_std_mps", "epipolar_gate_sigmas", "size_ratio_sigma",
-                  "accel_tau_s", "accel_level_gain", "turn_tau_s", "max_turn_rate_radps")
+                  "accel_tau_s", "accel_level_gain", "turn_tau_s", "max_turn_rate_radps",
+                 "one_view_accel_mps2")
 
 
 #: Where the online pixel-noise estimate starts without a prior (px): high on purpose.
@@ -73,6 +75,13 @@ class TrackerConfig:
         its acceleration input turns with its velocity, at most ``max_turn_rate_radps``
         rad/s: a coordinated turn is then predicted without lag and without raising the
         adaptive level, and a far drone's turn is read off its cross-range motion.
+    one_view_accel_mps2 : white-acceleration std (m/s²) along the line of sight of a confirmed
+        track that one camera alone updates (its range is unobserved and grows at this level),
+        and of a retired track's prediction while it waits to be re-acquired (nobody sees it).
+    reacquire_max_dist_m : an absolute cap (m) on how far a new track may be from a retired or
+        coasting track's prediction to take its ID; the gate itself is the 6-D χ² gate of
+        the prediction's covariance (grown at ``one_view_accel_mps2``, or 2 g for a coasting
+        track). Infinite by default: the covariance decides.
     max_speed_mps : a track faster than this is implausible for a drone and is deleted
         (a range runaway when only one camera sees it, or a bad initialisation).
     motion : ``"cv"`` (constant velocity, white-noise acceleration) or ``"imm"`` (an
@@ -91,7 +100,7 @@ class TrackerConfig:
     max_coast_secs: float = 1.0
     tentative_max_coast_secs: float = 0.15
     reacquire_secs: float = 5.0
-    reacquire_max_dist_m: float = 3.0
+    reacquire_max_dist_m: float = math.inf
     min_range_m: float = 0.3
     max_range_m: float = 1000.0
     iekf_iterations: int = 2
@@ -100,6 +109,7 @@ class TrackerConfig:
     min_drone_size_m: float = 0.1
     max_drone_size_m: float = 1.0
     max_speed_mps: float = 60.0
+    one_view_accel_mps2: float = 3.0
     adaptive_max_scale: float = 10.0
     adaptive_nis_factor: float = 2.0
     accel_tau_s: float = 0.3
@@ -151,6 +161,7 @@ class TrackerConfig:
         if self.iekf_iterations < 1:
             raise InputError(f"tracker config iekf_iterations: must be >= 1, got {self.iekf_iterations}")
         for name in ("tentative_max_coast_secs", "reacquire_secs", "min_range_m", "size_ratio_sigma", "accel_tau_s",
+                     "one_view_accel_mps2",
                      "accel_level_gain", "turn_tau_s"):
             if getattr(self, name) < 0:
                 raise InputError(f"tracker config {name}: must be >= 0, got {getattr(self, name)}")

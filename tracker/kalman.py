@@ -259,3 +259,29 @@ def timed_iterated_update(
         x_new, P_new, _ = update(x[sel], P[sel], y, H[sel], R[sel] if R.ndim == 3 else R)
         x_post[sel], P_post[sel] = x_new, P_new
     return x_post, P_post, nis
+
+
+def schmidt_update(
+    x: np.ndarray,
+    P: np.ndarray,
+    innovation: np.ndarray,
+    H: np.ndarray,
+    R: np.ndarray,
+    keep: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Update with some state directions held as *consider* parameters (Schmidt–Kalman).
+
+    The optimal gain ``K = P H' S⁻¹`` is projected by ``keep (N, n, n)`` (``K ← keep K``): the
+    directions ``keep`` removes are not corrected by this measurement, though their uncertainty
+    still shapes the gain of the others. The Joseph form ``(I - KH) P (I - KH)' + K R K'`` is the
+    exact covariance for any gain, so ``P`` stays symmetric positive definite and honest. Used for
+    bearings from a single camera, which say nothing about the range along that camera's ray.
+    """
+    Ht = np.swapaxes(H, -1, -2)
+    PHt = P @ Ht
+    S_inv = np.linalg.inv(symmetrize(H @ PHt + R))
+    K = keep @ (PHt @ S_inv)
+    x_new = x + (K @ innovation[..., None])[..., 0]
+    I_KH = np.eye(x.shape[-1]) - K @ H
+    P_new = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
+    return x_new, symmetrize(P_new)

@@ -53,7 +53,9 @@ _MANOEUVRE_MPS2 = 19.6  # 2 g: the acceleration a drone may show beyond its moti
 _SPLIT_STREAK_FRAMES = 2  # frames with one view before a track may be merged with another
 _RESTORE_STREAK_FRAMES = 2  # one-view frames before a confirmed track's lost view is sought
 _RESTORE_MANOEUVRE = 0.5  # ... and only while its manoeuvre level is above this share of its top level
+_GHOST_HEIR_MAX_DIST_M = 3.0  # a removed ghost's heir lies within this of it (m): a pairing undone soon
 _HEIR_RATIO = 0.5  # a removed ghost's heir must be this much nearer than any other new pair it links to
+_RESTORE_MAX_ONE_VIEW_S = 1.0  # ... and only within this long of losing it
 _RESTORE_MAX_GAP_SECS = 0.2  # a lost view's candidate must repeat within this time (tracker._restore_stereo)
 _XYZXYZ = np.array([0, 1, 2, 0, 1, 2])  # an acceleration's axis for each state entry
 _SWAP_YOUNG_FRAMES = 15  # tracks this young are probed for a crossed partner (tracker.swap)
@@ -102,6 +104,9 @@ class MultiDroneTracker:
         self._recent_births = (np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0))
         self._view_bits = 1 << np.arange(len(self._cameras), dtype=np.int64)
         self._projector = _RigProjector(self._cameras)
+        # a drone nobody sees may manoeuvre: its re-acquisition gate grows at this level (m/s²)
+        self._unseen_accel_mps2 = max(cfg.accel_std_mps2, cfg.one_view_accel_mps2)
+        self._camera_centres = np.stack([c.center_world for c in self._cameras])  # (V, 3) m
         self._matcher = LeftoverMatcher(
             self._cameras, pixel_sigma_px=cfg.initial_pixel_sigma_px, gate_sigmas=cfg.epipolar_gate_sigmas,
             min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m, size_ratio_sigma=cfg.size_ratio_sigma,
@@ -246,8 +251,41 @@ class MultiDroneTracker:
                     if self._adaptive and tr.q_scale.max() > 1.0:  # per-track manoeuvre level
                         Q = Q * (_prediction_scale(tr) ** 2)[:, None, None]
                     x, P = kalman.predict(tr.x, tr.P, F, Q)
+                self._add_line_of_sight_noise(tr, P, dt)
                 self._tracks = tr.with_(x=x, P=P)
         self._time, self._frame = t, frame
+
+    def _add_line_of_sight_noise(self, tr: TrackTable, P: np.ndarray, dt: float) -> None:
+        """Let the range of tracks that one camera alone updates grow honestly (in place on the
+        predicted ``P``).
+
+        One view measures bearing, not range: along that camera's line of sight ``u`` a drone
+        may accelerate unseen. The prediction keeps the track's level across the line of sight
+        (where the bearings keep the track honest) and adds white acceleration along ``u``,
+        ``Q += q · G G' ⊗ u u'`` with ``q = min(one_view_accel_mps2² - σ², 4 |a|²)`` (``a`` the
+        track's running acceleration estimate), so the range uncertainty grows as fast as this
+        drone's range may really drift. When a second camera sees it
+        again, its detection falls in the track's gate, stretched along that camera's epipolar
+        line, and resolves the range on the same track."""
+        views = tr.last_views
+        single = (views != 0) & ((views & (views - 1)) == 0) & (tr.status != _TENTATIVE)
+        if not _any(single):
+            return
+        rows = _indices(single)
+        cam = np.log2(views[rows]).astype(np.int64)
+        los = tr.x[rows, :3] - self._camera_centres[cam]
+        los /= np.maximum(np.linalg.norm(los, axis=1, keepdims=True), _MIN_DEPTH_M)
+        # the track's own evidence of acceleration (twice its running estimate, before the
+        # view was lost) on top of its level, capped at the one-view level: a hovering drone's
+        # range stays tight, a manoeuvring one's opens up
+        a2 = np.square(tr.accel_mps2[rows]).sum(axis=1)
+        extra = np.minimum(np.maximum(self.config.one_view_accel_mps2**2 - self._level_variance(tr)[rows], 0.0), 4.0 * a2)
+        uu = (los[:, :, None] * los[:, None, :]) * extra[:, None, None]
+        g0, g1 = 0.5 * dt * dt, dt
+        P[rows, :3, :3] += (g0 * g0) * uu
+        P[rows, :3, 3:] += (g0 * g1) * uu
+        P[rows, 3:, :3] += (g0 * g1) * uu
+        P[rows, 3:, 3:] += (g1 * g1) * uu
 
     def _predict_imm(self, tracks: TrackTable, dt: float) -> TrackTable:
         """IMM interaction + per-model prediction; ``x``/``P`` become the combined prediction
@@ -336,7 +374,10 @@ class MultiDroneTracker:
         if self._sigma2_uniform is not None:
             S_all = A_all + self._R_px
         else:
-            S_all = A_all + np.repeat(self._sigma2[seen_views], N)[:, None, None] * _EYE2
+            S_all = A_all.copy()
+            r = np.repeat(self._sigma2[seen_views], N)
+            S_all[:, 0, 0] += r
+            S_all[:, 1, 1] += r
         S_inv, logdet, extent = _gating_inverse_2x2(S_all)
         *_, centre, reach = self._projector.subset(seen_views)
         inside_v = (depth_v > _MIN_DEPTH_M) & (np.abs(uv_v - centre) <= reach).all(axis=-1)
@@ -367,7 +408,9 @@ class MultiDroneTracker:
         # Each assigned detection's Mahalanobis² (its update's robust weight) and, for the noise
         # estimate, its innovation and the state's part of its covariance.
         y = dets_px[md] - uv[mr]
-        m2 = np.einsum("ki,kij,kj->k", y, S_inv[mr], y)
+        Si = S_inv[mr].reshape(-1, 4)
+        y0, y1 = y[:, 0], y[:, 1]
+        m2 = Si[:, 0] * y0 * y0 + (Si[:, 1] + Si[:, 2]) * y0 * y1 + Si[:, 3] * y1 * y1
         self._assigned_m2 = _full((N, len(self._cameras)), np.nan)
         self._assigned_m2[track_rows, det_views] = m2
         self._noise_obs = (track_rows, det_views, y, A_all[mr]) if self._noise is not None else None
@@ -466,6 +509,8 @@ class MultiDroneTracker:
                 nis[masks == 0] = np.nan  # (their identity update's NIS is 0 over no entries)
             self._tracks = self._tracks.with_(x=x, P=P)
             dof = 2 * got_rc.sum(axis=1)
+        if self._imm is None:
+            self._keep_range_unknown(prior, track_dets, masks, views, projections)
         if self._adaptive:
             q_floor = None
             if self._accel_input:
@@ -476,6 +521,50 @@ class MultiDroneTracker:
                 self._adapt_process_noise(rows, nis[rows], dof[rows], missed=masks == 0,
                                           q_floor=None if q_floor is None else q_floor[rows])
         return nis, dof, masks
+
+    def _keep_range_unknown(self, prior: TrackTable, track_dets: np.ndarray, masks: np.ndarray, views,
+                            projections) -> None:
+        """Redo the update of confirmed tracks that exactly one camera updated this frame, with
+        their range along that camera's ray held as a consider parameter.
+
+        Bearings of a drone from one static camera leave its range and range rate unobservable
+        (the trajectory may be scaled along the rays). An EKF linearised at its own moving
+        estimate nevertheless corrects and shrinks them a little every frame, and ends up sure
+        of a range it never measured while its mean runs away (the classic bearings-only
+        failure). Here the gain along the line of sight ``u`` (position and velocity) is zeroed
+        (``kalman.schmidt_update``): the bearings move the track across the ray only, and the
+        range uncertainty grows as the prediction says (``_add_line_of_sight_noise``), so the
+        second camera's detection, when it comes back, falls in the track's gate."""
+        single = (masks != 0) & ((masks & (masks - 1)) == 0) & (prior.status != _TENTATIVE)
+        if not _any(single):
+            return
+        rows = _indices(single)
+        cam = np.log2(masks[rows]).astype(np.int64)
+        ideal_by_view = {v: ideal for v, _, ideal in views}
+        n = rows.size
+        y, H = np.empty((n, 2)), np.zeros((n, 2, 6))
+        var = self._sigma2[cam]
+        if self._assigned_m2 is not None:
+            var = var * huber_inflation(self._assigned_m2[rows, cam])
+        for v in np.unique(cam).tolist():
+            sel = cam == v
+            r = rows[sel]
+            uv, J = projections[v][0][r], projections[v][1][r]
+            y[sel] = ideal_by_view[v][track_dets[r, v]] - uv
+            H[sel, :, :3] = J
+            if self._view_shift is not None:
+                H[sel, :, 3:] = J * self._view_shift[v]
+        u = prior.x[rows, :3] - self._camera_centres[cam]
+        u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), _MIN_DEPTH_M)
+        across = np.eye(3) - u[:, :, None] * u[:, None, :]
+        keep = np.zeros((n, 6, 6))
+        keep[:, :3, :3] = across
+        keep[:, 3:, 3:] = across
+        R = var[:, None, None] * np.eye(2)
+        x_new, P_new = kalman.schmidt_update(prior.x[rows], prior.P[rows], y, H, R, keep)
+        x, P = self._tracks.x.copy(), self._tracks.P.copy()
+        x[rows], P[rows] = x_new, P_new
+        self._tracks = self._tracks.with_(x=x, P=P)
 
     def _measurement_noise(self, cams: list[int], rows: np.ndarray, whole: bool) -> tuple[np.ndarray, bool]:
         """The stacked pixel noise ``R`` of the update over cameras ``cams`` ((m, m) shared, or
@@ -726,6 +815,12 @@ class MultiDroneTracker:
             & (tr.single_streak >= _RESTORE_STREAK_FRAMES)
         if not _any(lone):
             return
+        # Only soon after the view was lost: later the range's honest growth along the ray
+        # (``_add_line_of_sight_noise``) lets the plain gate take the view back, and a clutter
+        # point on the epipolar line must not restart a long one-view track elsewhere.
+        lone &= tr.single_streak * self._dt <= _RESTORE_MAX_ONE_VIEW_S
+        if not _any(lone):
+            return
         base = merge.assigned_dets if merge.assigned_dets is not None else merge.update_dets
         got = base >= 0
         lone &= (got.sum(axis=1) == 1) & (tr.status != _TENTATIVE) & ~merge.delete
@@ -764,6 +859,8 @@ class MultiDroneTracker:
                     self._restore_seen[track_id] = (t, X[k], cov[k])
                     if before is None or not self._same_point(before, (t, X[k], cov[k])):
                         continue
+                    if not self._point_fits_after_manoeuvre(r, X[k], cov[k]):
+                        continue  # repeats, but where the drone cannot have gone: another object
                     base[r, other] = dets[k]
                     lone[r] = False
                     restored.append(r)
@@ -785,6 +882,15 @@ class MultiDroneTracker:
             return False
         reach = self.config.max_speed_mps * (t1 - t0) + 3.0 * np.sqrt(np.trace(C0) + np.trace(C1))
         return float(np.linalg.norm(X1 - X0)) <= reach
+
+    def _point_fits_after_manoeuvre(self, row: int, position: np.ndarray, covariance: np.ndarray) -> bool:
+        """Whether a triangulated point lies in track ``row``'s 3D gate widened by an unmodelled
+        2 g held over its one-view streak: where a drone that manoeuvred out of its gate may be."""
+        span = float(self._tracks.single_streak[row]) * self._dt
+        slack = 0.5 * _MANOEUVRE_MPS2 * span * span
+        diff = self._tracks.x[row, :3] - position
+        S = self._tracks.P[row, :3, :3] + covariance + np.eye(3) * slack * slack
+        return float(diff @ np.linalg.solve(S, diff)) < self._gate3
 
     def _point_fits(self, row: int, position: np.ndarray, covariance: np.ndarray) -> bool:
         """Whether a triangulated point lies inside the 3D gate of track ``row``'s prediction."""
@@ -924,7 +1030,7 @@ class MultiDroneTracker:
     def _ghost_heirs(self, positions: np.ndarray, owners: np.ndarray, removed: np.ndarray) -> dict[int, int]:
         """{new pair k: ID} of the confirmed tracks removed as ghosts whose detections the new
         pairs ``positions (n, 3)`` take (``owners (n, V)``: their rows, -1 none). A shared
-        detection links a ghost to a new pair; the links within ``reacquire_max_dist_m`` are
+        detection links a ghost to a new pair; the links within ``_GHOST_HEIR_MAX_DIST_M`` are
         resolved one to one by least total distance, and a ghost keeps its heir only when that
         one is clearly the nearer: when a crossed pairing is undone soon after it was made, a
         ghost's state still sits near its own drone, whose new track takes the old ID."""
@@ -938,7 +1044,8 @@ class MultiDroneTracker:
         if k.size == 0:
             return {}
         dist = np.linalg.norm(positions[k] - tr.x[rows, :3], axis=1)
-        mk, mr = assign(k, rows, dist, miss_cost=self.config.reacquire_max_dist_m)
+        cap = min(self.config.reacquire_max_dist_m, _GHOST_HEIR_MAX_DIST_M)
+        mk, mr = assign(k, rows, dist, miss_cost=cap)
         heirs = {}
         for a, b in zip(mk, mr):
             # only a clear heir: at least twice nearer than any other new pair the ghost links to
@@ -1070,7 +1177,8 @@ class MultiDroneTracker:
         for k in range(len(dm)):  # each dormant track has its own gap
             dt = t - self._dormant_state_s[k]
             x_d[k:k + 1], P_d[k:k + 1] = kalman.predict(dm.x[k:k + 1], dm.P[k:k + 1], cv_transition(dt),
-                                                        cv_process_noise(dt, self.config.accel_std_mps2))
+                                                        cv_process_noise(dt, self._unseen_accel_mps2))
+            x_d[k] = _turning_mean(dm.x[k], float(dm.turn_rate[k]), dt)  # a turning drone keeps turning
         new = self._tracks.select(rows)
         diff = new.x[:, None, :] - x_d[None, :, :]  # (n_new, n_dormant, 6)
         S = new.P[:, None] + P_d[None, :]
@@ -1497,6 +1605,22 @@ def _stacked_projection(cameras):
     return measure
 
 
+def _turning_mean(x: np.ndarray, turn_rate_radps: float, dt_s: float) -> np.ndarray:
+    """State ``[p, v]`` (6,) predicted ``dt_s`` ahead by a coordinated turn at ``turn_rate_radps``
+    about +z (the horizontal velocity turns, the vertical one holds); constant velocity at 0."""
+    w = turn_rate_radps
+    out = x.copy()
+    out[:3] += x[3:] * dt_s
+    if abs(w * dt_s) < 1e-9:
+        return out
+    s, c = math.sin(w * dt_s), math.cos(w * dt_s)
+    vx, vy = x[3], x[4]
+    out[0] = x[0] + (s * vx - (1.0 - c) * vy) / w
+    out[1] = x[1] + ((1.0 - c) * vx + s * vy) / w
+    out[3], out[4] = c * vx - s * vy, s * vx + c * vy
+    return out
+
+
 def _stacked_point_projection(cameras):
     """Measurement function for ``kalman.timed_iterated_update``: camera ``k``'s ideal pixel of
     its own point ``points[:, k]``, stacked."""
@@ -1578,8 +1702,7 @@ def _pixel_noise(m: int, sigma_px: float) -> np.ndarray:
 
 #: Flat indices into a (6, 6) covariance: velocity (x, x), (x, y), (y, y), (z, z).
 _VV_ENTRIES = np.array([21, 22, 28, 35])
-_ADJUGATE_2X2 = np.array([1.0, -1.0, -1.0, 1.0])
-_EYE2 = np.eye(2)  # flat (d, c, b, a) -> the adjugate of [[a, b], [c, d]]
+_ADJUGATE_2X2 = np.array([1.0, -1.0, -1.0, 1.0])  # flat (d, c, b, a) -> the adjugate of [[a, b], [c, d]]
 _STATUS_OF_UPDATED = np.array([_COASTING, _CONFIRMED], np.int8)  # a confirmed-like track's status, by update
 _POS_VEL_NORMS = np.repeat(np.eye(2), 3, axis=0)  # (6, 2): squared state -> |p|², |v|²
 #: Columns of a track's motion estimates, which a restart forgets.
@@ -1608,10 +1731,9 @@ def _box_size(sizes_px: np.ndarray) -> np.ndarray:
 
 def _prediction_scale(tracks: TrackTable) -> np.ndarray:
     """(N,) factor on the calm acceleration level each track predicts with: its manoeuvre
-    level, but 1 while a single camera (or none) updates it, since one view does not observe
-    range and a raised level would let it run away."""
-    views = tracks.last_views
-    return np.where((views & (views - 1)) == 0, 1.0, tracks.q_scale)
+    level. (While one camera alone updates a track, its range is a consider parameter of the
+    update, ``MultiDroneTracker._keep_range_unknown``, so a raised level cannot run it away.)"""
+    return tracks.q_scale
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

@@ -106,7 +106,7 @@ def make_run(rig: Rig, seed: int = 7) -> list[tuple[FrameDetections, FrameResult
         run.append((FrameDetections(f, t, views), result))
     for det, res in run:  # the sink only observes: any write into its inputs raises
         arrays = [v for v in vars(res).values() if isinstance(v, np.ndarray)] + list(res.assignments.values())
-        arrays += [a for view in det.views.values() for a in vars(view).values()]
+        arrays += [a for view in det.views.values() for a in vars(view).values() if isinstance(a, np.ndarray)]
         for a in arrays:
             a.setflags(write=False)
     return run

@@ -17,6 +17,7 @@ BAD_VALUES = [
     ("adaptive_max_scale", 0.5), ("adaptive_nis_factor", 0.0), ("accel_tau_s", -0.1), ("accel_tau_s", np.inf), ("accel_level_gain", -1.0), ("accel_level_gain", NAN), ("turn_tau_s", -1.0), ("turn_tau_s", np.inf), ("max_turn_rate_radps", 0.0), ("max_turn_rate_radps", NAN), ("min_drone_size_m", -0.1), ("max_drone_size_m", 0.0), ("max_speed_mps", 0.0), ("max_speed_mps", NAN), ("motion", "fast"), ("motion", None), ("imm", "cv"),
     ("pixel_sigma_px", 0.0), ("pixel_sigma_px", -1.0), ("pixel_sigma_px", NAN), ("pixel_sigma_px", INF),
     ("pixel_sigma_px", "1.0"), ("pixel_noise", "estimated"), ("pixel_noise", None),
+    ("one_view_accel_mps2", -1.0), ("one_view_accel_mps2", NAN),
     ("accel_std_mps2", 0.0), ("accel_std_mps2", NAN), ("accel_std_mps2", INF),
     ("gate_prob", 0.0), ("gate_prob", 1.0), ("gate_prob", 1.5), ("gate_prob", -0.1), ("gate_prob", NAN),
     ("init_speed_std_mps", 0.0), ("init_speed_std_mps", INF),

@@ -273,13 +273,15 @@ def test_a_far_turn_is_predicted_by_its_turn_rate():
     assert on < 0.85 * off
 
 
-def test_one_camera_keeps_the_calm_process_noise():
-    # A confirmed track with a raised manoeuvre level: predicted from a stereo update the
-    # velocity variance grows at the raised level; from a one-camera update (range not
-    # observed) at the calm level, in every direction.
-    def growth(cameras) -> np.ndarray:
+def test_one_camera_grows_the_range_at_the_one_view_level_and_keeps_the_manoeuvre_level_across():
+    # A confirmed track with a raised manoeuvre level, predicted after a one-camera update: its
+    # velocity variance grows at least at the raised level in every direction, and along that
+    # camera's line of sight (the unobserved range rate) by the one-view level on top.
+    cfg = TrackerConfig(pixel_sigma_px=0.5)
+
+    def growth(cameras):
         rng = np.random.default_rng(5)
-        tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
+        tracker = MultiDroneTracker(RIG, cfg)
         p = np.array([[1.0, 15.0, 0.5]])
         for k in range(30):
             tracker.step(_frame(k, k / 30, p, rng))
@@ -287,12 +289,17 @@ def test_one_camera_keeps_the_calm_process_noise():
         tracker._tracks = tracker._tracks.with_(q_scale=np.full(1, 6.0))
         P0 = tracker._tracks.P[0].copy()
         tracker.step(FrameDetections(frame=31, time_s=31 / 30, views={}))  # predict only
-        return np.linalg.eigvalsh(tracker._tracks.P[0, 3:, 3:] - P0[3:, 3:])
+        los = p[0] - RIG.camera("left").center_world
+        los /= np.linalg.norm(los)
+        dP = tracker._tracks.P[0, 3:, 3:] - P0[3:, 3:]
+        return np.linalg.eigvalsh(dP), float(los @ dP @ los)
 
-    calm = TrackerConfig().accel_std_mps2
-    base = (calm / 30) ** 2  # velocity variance one calm step adds
-    assert np.all(growth(("left",)) < 1.5 * base)
-    assert np.all(growth(("left", "right")) > 20 * base)
+    raised = (6.0 * cfg.accel_std_mps2 / 30) ** 2  # velocity variance one raised step adds
+    eig_one, along_one = growth(("left",))
+    eig_two, along_two = growth(("left", "right"))
+    assert np.all(eig_two > 0.9 * raised) and np.all(eig_one > 0.9 * raised)
+    assert along_two < 1.1 * raised  # two views: no extra along any ray
+    assert along_one > along_two + 0.8 * (cfg.one_view_accel_mps2 / 30) ** 2 - raised
 
 
 def _los_jump_flight(jump_m: float):
@@ -334,8 +341,8 @@ def test_a_track_that_lost_its_second_view_gets_it_back():
 
 def test_forecast_levels_follow_the_manoeuvre_level():
     # FrameResult.accel_level_mps2 is what a forecast should use: the calm level for a calm
-    # stereo track, the raised one while it manoeuvres, the calm one again when one camera
-    # alone updates it (see test_one_camera_keeps_the_calm_process_noise).
+    # stereo track, the raised one while it manoeuvres, whether two cameras update it or one
+    # (then its range grows at the one-view level on top, along that camera's ray only).
     rng = np.random.default_rng(8)
     tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5, accel_tau_s=0.0))
     p = np.array([[1.0, 15.0, 0.5]])
@@ -349,7 +356,7 @@ def test_forecast_levels_follow_the_manoeuvre_level():
     assert float(r.accel_level_mps2[0]) == pytest.approx(6.0 * calm)
     tracker._tracks = tracker._tracks.with_(q_scale=np.full(1, 6.0), last_views=np.full(1, 0b01))
     r = tracker.step(FrameDetections(frame=31, time_s=31 / 30, views={}))
-    assert float(r.accel_level_mps2[0]) == pytest.approx(calm)
+    assert float(r.accel_level_mps2[0]) == pytest.approx(6.0 * calm)
 
 
 @pytest.mark.parametrize("steady", [False, True])
