@@ -18,6 +18,14 @@ row facing the rig lies in one epipolar plane, so every drone of that row projec
 the same epipolar line and two-view pairing within the row is arbitrary; a third centre
 off the baseline gives a second, crossing epipolar line that singles out the match.
 ``n_cameras=2`` keeps the two-camera rig for comparison (same flight, same seed).
+
+``random`` and ``consumer-network`` (:mod:`scenarios.random_suite`) are built by their
+own functions (:class:`SuiteSpec`): unsynchronised cameras with their own frame rates
+and clocks, lens distortion, heavy-tailed per-camera noise; detections carry the exact
+exposure time (``DetectionTable.t_obs_s``) and ``time_s`` is the tick of a common
+frame clock at the highest camera rate. Their overrides default to None ("drawn from
+the seed"); see :data:`scenarios.random_suite.RANDOM_OVERRIDES` and
+:data:`~scenarios.random_suite.CONSUMER_OVERRIDES`.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ import numpy as np
 from geometry.builders import look_at_camera, parallel_stereo_rig
 from geometry.errors import InputError
 from geometry.rig import Rig
+from scenarios import random_suite
 from scenarios import trajectories as tr
 from scenarios.sensors import Occlusion, SensorModel, synthesize_detections, visibility
 from scenarios.tables import DetectionTable, TruthTable
@@ -104,6 +113,25 @@ class ScenarioSpec:
         """Every accepted override with its default for this scenario."""
         return {"duration_s": self.duration_s, "n_drones": self.n_drones, "range_m": self.range_m, **COMMON_OVERRIDES,
                 **self.extra_overrides}
+
+
+@dataclass(frozen=True)
+class SuiteSpec:
+    """A scenario with its own builder ``build(seed, overrides) -> (rig, truth,
+    detections, meta)`` and its own overrides (name -> default, None = drawn from the
+    seed); ``n_drones`` is None when the seed draws it."""
+
+    name: str
+    description: str
+    duration_s: float
+    n_drones: int | None
+    defaults: Mapping[str, object] = field(repr=False)
+    build: Callable[[int, Mapping[str, object]], tuple[Rig, TruthTable, DetectionTable, dict[str, Any]]] = field(repr=False)
+
+    @property
+    def overrides(self) -> dict[str, object]:
+        """Every accepted override with its default (None: drawn from the seed)."""
+        return dict(self.defaults)
 
 
 # --------------------------------------------------------------------- placement helpers
@@ -503,7 +531,7 @@ def _camera_count(value: object) -> int:
 _EXTRA_CHECKS: dict[str, Callable[[object], object]] = {"n_cameras": _camera_count}
 
 
-SCENARIOS: dict[str, ScenarioSpec] = {
+SCENARIOS: dict[str, ScenarioSpec | SuiteSpec] = {
     s.name: s
     for s in (
         ScenarioSpec("seed-airsim", "paper's AirSim stereo pair (f=960 px, 0.12 m baseline); 4 drones drifting and "
@@ -522,6 +550,12 @@ SCENARIOS: dict[str, ScenarioSpec] = {
                      "5 s; 3 cameras: left/right 20 m apart tilted up 17 deg plus 'top' 12 m above them, because "
                      "formation rows lie in the pair's epipolar planes (n_cameras=2 drops 'top')", 10.0, 1000,
                      (100.0, 120.0), _lightshow_rig, _fly_lightshow, {"n_cameras": 3}),
+        SuiteSpec("random", random_suite.RANDOM_DESCRIPTION, float(random_suite.RANDOM_OVERRIDES["duration_s"]),  # type: ignore[arg-type]
+                  None, random_suite.RANDOM_OVERRIDES, random_suite.build_random),
+        SuiteSpec("consumer-network", random_suite.CONSUMER_DESCRIPTION,
+                  float(random_suite.CONSUMER_OVERRIDES["duration_s"]),  # type: ignore[arg-type]
+                  int(random_suite.CONSUMER_OVERRIDES["n_drones"]),  # type: ignore[call-overload]
+                  random_suite.CONSUMER_OVERRIDES, random_suite.build_consumer_network),
     )
 }
 
@@ -584,6 +618,8 @@ def build_scenario(name: str, *, seed: int, **overrides: object) -> Scenario:
         point's range and lightshow-1000 the show centre's range from it), and the :class:`~scenarios.sensors.SensorModel` fields
         ``pixel_sigma_px, p_detect, clutter_per_image, merge_px, drone_size_m, drop_prob``.
         lightshow-1000 also takes ``n_cameras`` (3, default, or 2 without ``top``).
+        ``random`` and ``consumer-network`` take their own (:class:`SuiteSpec`), e.g.
+        ``n_drones``, ``duration_s``, and the sensor names above applied to every camera.
 
     Raises
     ------
@@ -595,6 +631,10 @@ def build_scenario(name: str, *, seed: int, **overrides: object) -> Scenario:
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InputError(f"seed must be a non-negative integer, got {seed!r}")
     spec = SCENARIOS[name]
+    if isinstance(spec, SuiteSpec):
+        rig, truth, detections, extra = spec.build(int(seed), overrides)
+        return Scenario(rig, truth, detections, {"scenario": name, "description": spec.description, "seed": int(seed),
+                                                 **extra})
     params = _resolve(spec, overrides)
     flight_rng, sensor_rng = np.random.default_rng(int(seed)).spawn(2)
     times = np.arange(max(1, round(params.duration_s * params.fps))) / params.fps  # frame k at k / fps

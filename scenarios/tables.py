@@ -107,6 +107,10 @@ class DetectionTable:
         merged blob, the drone nearest to the camera.
     merged_count : (D,) int64 number of drones in the blob (0 for clutter, 1 for a
         single drone); optional, defaults to ``truth_id >= 0``.
+    t_obs_s : (D,) float64 exposure time (s, true time) of the image the detection
+        came from, or None (optional). Unsynchronised rigs
+        (:mod:`scenarios.random_suite`) put each camera's exposures on a common frame
+        clock: ``time_s`` is the frame (tick) time, ``t_obs_s`` the exact exposure.
 
     Notes
     -----
@@ -123,6 +127,7 @@ class DetectionTable:
     scores: np.ndarray
     truth_id: np.ndarray
     merged_count: np.ndarray | None = field(default=None)
+    t_obs_s: np.ndarray | None = field(default=None)
 
     def __post_init__(self) -> None:
         put = object.__setattr__
@@ -137,6 +142,8 @@ class DetectionTable:
         put(self, "truth_id", _column("detections", "truth_id", self.truth_id, np.int64, (), n))
         merged = (self.truth_id >= 0).astype(np.int64) if self.merged_count is None else self.merged_count
         put(self, "merged_count", _column("detections", "merged_count", merged, np.int64, (), n))
+        if self.t_obs_s is not None:
+            put(self, "t_obs_s", _column("detections", "t_obs_s", self.t_obs_s, np.float64, (), n))
         if n > 1 and np.any(np.diff(self.frame) < 0):
             raise InputError("detections: rows must be sorted by frame")
         if np.any(self.sizes_px < 0):
@@ -149,4 +156,5 @@ class DetectionTable:
 
     def select(self, mask: np.ndarray) -> DetectionTable:
         """The rows where the (D,) boolean ``mask`` is true (order kept)."""
-        return DetectionTable(**{f.name: getattr(self, f.name)[mask] for f in fields(self)})
+        return DetectionTable(**{f.name: None if getattr(self, f.name) is None else getattr(self, f.name)[mask]
+                                 for f in fields(self)})

@@ -162,7 +162,8 @@ def _add_scenario_options(p: argparse.ArgumentParser, *, duration_default: float
     g.add_argument("--range", type=_pair, dest="range_m", metavar="LO,HI", help="drone range band from the rig, m")
     g.add_argument("--merge-px", type=float, dest="merge_px", help="drones closer than this in an image merge (default 3)")
     g.add_argument("--drop-prob", type=float, dest="drop_prob", help="probability a camera drops a frame (default 0)")
-    g.add_argument("--n-cameras", type=int, dest="n_cameras", help="lightshow-1000 only: 2 or 3 cameras (default 3)")
+    g.add_argument("--n-cameras", type=int, dest="n_cameras",
+                   help="lightshow-1000: 2 or 3 cameras (default 3); random: 2-6 (default drawn from the seed)")
 
 
 _SCENARIO_KEYS = ("pixel_sigma_px", "p_detect", "clutter_per_image", "duration_s", "fps", "n_drones",
@@ -293,7 +294,7 @@ def _scenario_overrides(args: argparse.Namespace) -> dict:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from scenarios.catalog import SCENARIOS
+    from scenarios.catalog import SCENARIOS, SuiteSpec
 
     if args.list or not args.scenario:
         for name, spec in SCENARIOS.items():
@@ -304,6 +305,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.render:  # bad render options fail before anything is written
         from swarmtrack.render_scenario import RenderOptions
 
+        if isinstance(SCENARIOS.get(args.scenario), SuiteSpec):
+            raise InputError(f"simulate --render: scenario {args.scenario!r} has unsynchronised cameras (own frame "
+                             "rates and clocks); rendering draws every camera at every frame and supports the "
+                             "synchronised scenarios only")
         RenderOptions(sky=args.sky, lookalikes=args.lookalikes, fmt=args.render_format)
     scenario = _simulate(args.scenario, args.seed, _scenario_overrides(args), args.out)
     print(f"wrote {args.out}/rig.json, truth.csv ({len(scenario.truth.frame)} rows), "

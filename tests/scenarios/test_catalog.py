@@ -6,9 +6,12 @@ import numpy as np
 import pytest
 
 from geometry.errors import InputError
-from scenarios.catalog import SCENARIOS, build_scenario, list_scenarios, rig_centre
+from scenarios.catalog import SCENARIOS, ScenarioSpec, build_scenario, list_scenarios, rig_centre
 
 SHORT = {"duration_s": 3.0}
+#: The synchronised scenarios (frame k at k / fps for every camera); the randomised
+#: unsynchronised ones are tested in tests/scenarios/test_random_suite.py.
+SYNCHRONISED = [name for name, spec in SCENARIOS.items() if isinstance(spec, ScenarioSpec)]
 
 
 def _per_drone(scenario, column):
@@ -26,7 +29,7 @@ def _views_brute_force(rig, pts):
     return count
 
 
-@pytest.mark.parametrize("name", list(SCENARIOS))
+@pytest.mark.parametrize("name", SYNCHRONISED)
 def test_every_scenario_builds_with_consistent_tables(name):
     overrides = dict(SHORT, n_drones=120) if name == "lightshow-1000" else SHORT
     s = build_scenario(name, seed=0, **overrides)
@@ -44,7 +47,8 @@ def test_every_scenario_builds_with_consistent_tables(name):
 
 def test_default_drone_counts_and_durations():
     expected = {"seed-airsim": (4, 20.0), "crossing": (4, 10.0), "occlusion": (3, 10.0), "maneuver": (5, 20.0),
-                "swarm-50": (50, 30.0), "lightshow-1000": (1000, 10.0)}
+                "swarm-50": (50, 30.0), "lightshow-1000": (1000, 10.0), "random": (None, 20.0),
+                "consumer-network": (1, 240.0)}
     assert {k: (s.n_drones, s.duration_s) for k, s in SCENARIOS.items()} == expected
     names = [name for name, _ in list_scenarios()]
     assert names == list(SCENARIOS)
