@@ -16,10 +16,10 @@ Gaussian pixel noise and ideal lenses. The two here have what recorded data has:
     (the widest pair's disparity at the far end of the band is >= 8 px).
 
 ``consumer-network``
-    Modelled on a recorded set (four consumer cameras around a field): a GoPro-like
-    1920x1080 camera at 59.94 fps (f ~ 880 px, strong barrel distortion), two
-    1920x1080 cameras at 50 and 29.97 fps (f ~ 1470 and 1550 px) and a 1440x1080 one at
-    25 fps with anamorphic pixels (fx ~ 0.75 fy, fy ~ 1570 px); tens of metres apart,
+    Modelled on the description of a set of real flights (four consumer cameras around a
+    field): an action-camera-like 1920x1080 camera at 59.94 fps (f ~ 900 px, strong barrel
+    distortion), two 1920x1080 cameras at 50 and 29.97 fps (f ~ 1400 and 1550 px) and a
+    1440x1080 one at 25 fps with non-square pixels (fx = 0.75 fy, fy ~ 1500 px); tens of metres apart,
     clocks unsynchronised; one drone (``n_drones`` overlays more) for 4 minutes at
     28-110 m from every camera, 6-15 m/s, 6-45 m altitude, on smooth chains of turns,
     climbs and speed changes; point detections with per-camera median errors
@@ -1008,12 +1008,15 @@ def build_random(seed: int, overrides: Mapping[str, object]) -> tuple[Rig, Truth
 
 
 # ============================================================================ consumer network
-#: Nominal cameras of the recorded set: size, fx, fy, OpenCV [k1, k2, p1, p2, k3], fps.
+#: Nominal consumer cameras: size, fx, fy, OpenCV [k1, k2, p1, p2, k3], fps. Chosen from the
+#: issue's description of the real flights (f 880-1550 px, one 1440x1080 camera with non-square
+#: pixels) and generic lens types (an action camera's strong barrel, mild camcorder lenses, an
+#: HDV-style 1440x1080 sensor whose pixels are 4:3 wide); not fitted to any dataset.
 CONSUMER_CAMERAS = (
-    ("cam0", (1920, 1080), 886.0, 904.0, (-0.26, 0.075, -1.4e-4, 1.7e-4, -0.009), NTSC_60),  # action camera
-    ("cam1", (1920, 1080), 1467.0, 1466.0, (-0.011, 0.054, -0.0038, 0.0021, -0.073), 50.0),
-    ("cam2", (1920, 1080), 1545.0, 1546.0, (-0.011, 0.046, 2.6e-4, -0.0013, -0.152), NTSC_30),
-    ("cam3", (1440, 1080), 1177.0, 1573.0, (-0.104, 0.141, -8.5e-5, -3.9e-4, -0.068), 25.0),  # anamorphic
+    ("cam0", (1920, 1080), 900.0, 900.0, (-0.25, 0.07, 0.0, 0.0, -0.01), NTSC_60),  # action camera
+    ("cam1", (1920, 1080), 1400.0, 1400.0, (-0.03, 0.05, 0.0, 0.0, -0.05), 50.0),
+    ("cam2", (1920, 1080), 1550.0, 1550.0, (-0.02, 0.03, 0.0, 0.0, -0.08), NTSC_30),
+    ("cam3", (1440, 1080), 1125.0, 1500.0, (-0.08, 0.10, 0.0, 0.0, -0.05), 25.0),  # non-square pixels
 )
 _CONSUMER_RANGE_M = (28.0, 110.0)
 _CONSUMER_Z_M = (6.0, 45.0)

@@ -599,7 +599,9 @@ class MultiDroneTracker:
         every frame's) and put the new per-camera σ² to use in the gates, updates and matcher."""
         if self._noise is None or self._noise_obs is None:
             return
-        if self._noise_refresh_s is not None and t - self._noise_refresh_s < _NOISE_REFRESH_S:
+        # (a millisecond of slack: times read back from a file at microsecond precision must
+        # refresh on the same frames as the exact ones)
+        if self._noise_refresh_s is not None and t - self._noise_refresh_s < _NOISE_REFRESH_S - 1e-3:
             return
         rows, views, y, A = self._noise_obs
         tr = self._tracks

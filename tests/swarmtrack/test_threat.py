@@ -135,7 +135,7 @@ def test_cpa_matches_brute_force_over_the_horizon(p, v, c):
     t = np.linspace(0.0, H, 40001)
     d = np.linalg.norm(np.array(p) + t[:, None] * np.array(v) - np.array(c), axis=1)
     assert ca.cpa_m[0] == pytest.approx(d.min(), abs=1e-3)
-    assert ca.cpa_m[0] <= d.min() + 1e-9
+    assert ca.cpa_m[0] <= d.min() * (1 + 1e-8) + 1e-9  # round-off of a near-zero closing speed
     assert np.linalg.norm(np.array(p) + ca.tcpa_s[0] * np.array(v) - np.array(c)) == pytest.approx(ca.cpa_m[0], abs=1e-9)
 
 
