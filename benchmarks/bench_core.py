@@ -5,9 +5,18 @@ Prints every figure of the issue's table next to its target. Run:
     python benchmarks/bench_core.py            # everything (a few minutes)
     python benchmarks/bench_core.py --quick    # accuracy cases only, one seed
 
-All runs are seeded; the tracker is told the scenario's pixel noise and uses its defaults
-otherwise. "Tracker core alone" times ``MultiDroneTracker.step`` over frames already in
-memory, on one core (the process is pinned to CPU 0 where the OS allows it).
+All runs are seeded and the tracker runs at default settings, ``TrackerConfig()``: nothing
+is taken from the scenario (not its pixel noise), because a figure counts only at default
+settings. The one exception is the light show, a labelled non-default experiment: it is
+tracked with the show's range band and formation-sized process noise (``LIGHTSHOW_CONFIG``
+below), and its rows say so. "Tracker core alone" times ``MultiDroneTracker.step`` over
+frames already in memory, on one core (the process is pinned to CPU 0 where the OS allows it).
+
+Sections (``--only``): ``range`` (seed-airsim, the paper's rig: mean range error beside raw
+triangulation and the one-frame Cramér–Rao floor), ``fifty`` (the 50-drone case: swarm-50,
+two cameras 10 m apart, f 1400 px, 5-60 m, 0.5 px noise, p_detect 0.95, one clutter point
+per image), ``identity`` (crossing, swarm-50 NEES, light show, occlusion), ``speed``,
+``cli``, ``memory``.
 """
 
 from __future__ import annotations
@@ -35,10 +44,11 @@ from tracker.multi_tracker import MultiDroneTracker  # noqa: E402
 from tracker.types import CameraDetections, FrameDetections  # noqa: E402
 
 
-# The light show is tracked as an operator would set it up: the show's range band is known
-# (new tracks outside 70-170 m are rejected; it kills far/near ghost pairings) and the
-# process noise matches formation moves (minimum-jerk transitions reach ~10 m/s^2), fixed
-# (the whole formation manoeuvres at once, so the per-track adaptive level buys nothing).
+# NON-DEFAULT EXPERIMENT (its rows say so). The light show is tracked as an operator would
+# set it up: the show's range band is known (new tracks outside 70-170 m are rejected; it
+# kills far/near ghost pairings) and the process noise matches formation moves (minimum-jerk
+# transitions reach ~10 m/s^2), fixed (the whole formation manoeuvres at once, so the
+# per-track adaptive level buys nothing).
 LIGHTSHOW_CONFIG = TrackerConfig(accel_std_mps2=10.0, adaptive_max_scale=1.0, min_range_m=70.0, max_range_m=170.0)
 # Timing on a shared machine: the fastest of several runs is the one least disturbed. A
 # 10 s flight of 10 or 100 drones takes a fraction of a second, shorter than the host's slow
@@ -53,7 +63,7 @@ def run(name: str, seed: int, *, config: TrackerConfig | None = None, **override
     params = s.meta["params"]
     frames = list(frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=params["fps"],
                                     dropped=s.meta["dropped_frames"]))
-    tracker = MultiDroneTracker(s.rig, config or TrackerConfig(pixel_sigma_px=params["pixel_sigma_px"]))
+    tracker = MultiDroneTracker(s.rig, config or TrackerConfig())  # default settings unless a section says otherwise
     t0 = time.perf_counter()
     results = [tracker.step(f) for f in frames]
     secs = time.perf_counter() - t0
@@ -102,26 +112,36 @@ def row(label: str, value: str, target: str, ok: bool | None) -> None:
 
 
 def bench_range(seeds: list[int]) -> None:
-    print("\n== seed-airsim: mean range error (the paper: 23 % at 5.7-7.7 m)")
+    print("\n== seed-airsim, the paper's rig (f 960 px, 0.12 m baseline): mean range error, default settings"
+          " (the paper: 23 % at 5.7-7.7 m)")
     cases = [((5.7, 7.7), 0.5, 1.0), ((5.7, 7.7), 2.0, 4.0), ((3.0, 12.0), 1.0, 3.0)]
     for band, sigma, target in cases:
-        errs, raws, evs = [], [], []
+        errs, raws, crbs, evs = [], [], [], []
         for seed in seeds:
             s, _, ev, _ = run("seed-airsim", seed, range_m=band, pixel_sigma_px=sigma)
             errs.append(range_error_in_band(ev, *band))
             tr, raw = raw_triangulation_errors(s)
-            raws.append(np.mean(raw[(tr >= band[0]) & (tr <= band[1])]))
+            inside = (tr >= band[0]) & (tr <= band[1])
+            raws.append(np.mean(raw[inside]))
+            crbs.append(np.mean(crb_mean_abs_pct(tr[inside], *_stereo_geometry(s), sigma)))
             evs.append(ev)
-        row(f"drones {band[0]:g}-{band[1]:g} m, sigma {sigma:g} px (raw triangulation {np.mean(raws):.2f} %)",
+        row(f"drones {band[0]:g}-{band[1]:g} m, sigma {sigma:g} px, mean of {len(seeds)} seed(s)",
             f"{np.mean(errs):.2f} %", f"<= {target:g} %", np.mean(errs) <= target)
+        per_seed = f"per seed {' / '.join(f'{e:.2f}' for e in errs)} %; " if len(seeds) > 1 else ""
+        print(f"    {per_seed}floor: raw triangulation {np.mean(raws):.2f} %,"
+              f" one-frame Cramér–Rao {np.mean(crbs):.2f} %")
         if band == (3.0, 12.0):
             _range_table(s, evs[-1], sigma)
 
 
-def _range_table(s, ev, sigma: float) -> None:
+def _stereo_geometry(s) -> tuple[float, float]:
+    """(focal px, baseline m) of a two-camera rig."""
     cams = s.rig.cameras
-    f = cams[0].focal_px
-    B = float(np.linalg.norm(cams[1].center_world - cams[0].center_world))
+    return cams[0].focal_px, float(np.linalg.norm(cams[1].center_world - cams[0].center_world))
+
+
+def _range_table(s, ev, sigma: float) -> None:
+    f, B = _stereo_geometry(s)
     tr, raw = raw_triangulation_errors(s)
     print(f"    per 1 m range bin, sigma {sigma:g} px: tracker vs triangulation only vs Cramér–Rao (one frame)")
     print(f"    {'range m':>10} {'n':>6} {'tracker %':>10} {'triang. %':>10} {'CRB %':>8}")
@@ -132,15 +152,28 @@ def _range_table(s, ev, sigma: float) -> None:
         print(f"    {f'[{b.lo_m:g},{b.hi_m:g})':>10} {b.count:>6d} {b.mean_error_pct:>10.2f} {tri:>10} {crb:>8.2f}")
 
 
+def bench_fifty(seeds: list[int]) -> None:
+    """The 50-drone case: swarm-50 as built (two cameras 10 m apart converging 25 m ahead,
+    f 1400 px, drones at 5-60 m, p_detect 0.95, one clutter point per image) at 0.5 px noise."""
+    print("\n== the 50-drone case: swarm-50, 2 cameras 10 m apart, f 1400 px, 5-60 m, sigma 0.5 px, p_detect 0.95,"
+          " 1 clutter/image; default settings")
+    for seed in seeds:
+        _, _, ev, _ = run("swarm-50", seed, pixel_sigma_px=0.5)
+        for label, value, target, ok in [
+                ("MOTA", ev.mota, ">= 0.99", ev.mota >= 0.99), ("IDF1", ev.idf1, ">= 0.98", ev.idf1 >= 0.98),
+                ("ID switches", ev.num_switches, "<= 2", ev.num_switches <= 2),
+                ("position RMSE m", ev.position_rmse_m, "<= 0.04", ev.position_rmse_m <= 0.04),
+                ("mean NEES, confirmed", ev.mean_nees_confirmed, "", None)]:
+            shown = f"{value:.4f}" if isinstance(value, float) else str(value)
+            row(f"swarm-50 sigma 0.5 px seed {seed} {label}", shown, target, ok)
+
+
 def bench_identity(seeds: list[int]) -> None:
-    print("\n== identity and accuracy")
+    print("\n== identity and accuracy (default settings; [non-default]: the light show's range band and"
+          " accel 10, LIGHTSHOW_CONFIG)")
     for name, kw, checks in [
         ("crossing", {}, lambda e: [("ID switches", e.num_switches, "0", e.num_switches == 0),
                                     ("MOTA", e.mota, ">= 0.97", e.mota >= 0.97)]),
-        ("swarm-50", {"pixel_sigma_px": 0.5}, lambda e: [
-            ("MOTA", e.mota, ">= 0.99", e.mota >= 0.99), ("IDF1", e.idf1, ">= 0.98", e.idf1 >= 0.98),
-            ("ID switches", e.num_switches, "<= 2", e.num_switches <= 2),
-            ("position RMSE m", e.position_rmse_m, "<= 0.04", e.position_rmse_m <= 0.04)]),
         ("swarm-50", {}, lambda e: [("mean NEES, confirmed (sigma 1 px)", e.mean_nees_confirmed, "2 .. 4.5",
                                      2 <= e.mean_nees_confirmed <= 4.5)]),
         ("lightshow-1000", {}, lambda e: [("MOTA", e.mota, ">= 0.90", e.mota >= 0.90),
@@ -149,9 +182,10 @@ def bench_identity(seeds: list[int]) -> None:
         for seed in seeds:
             config = LIGHTSHOW_CONFIG if name == "lightshow-1000" else None
             _, _, ev, _ = run(name, seed, config=config, **kw)
+            note = " [non-default]" if config is not None else ""  # LIGHTSHOW_CONFIG
             for label, value, target, ok in checks(ev):
                 shown = f"{value:.4f}" if isinstance(value, float) else str(value)
-                row(f"{name} seed {seed} {kw or ''} {label}", shown, target, ok)
+                row(f"{name}{note} seed {seed} {kw or ''} {label}", shown, target, ok)
     bench_occlusion(seeds)
 
 
@@ -192,12 +226,14 @@ def bench_speed() -> None:
                     tracker.step(f)
                 best = min(best, time.perf_counter() - t0)
             fps = len(frames) / best
-            row(f"{n} drones ({name}, 10 s at 30 fps), motion {motion}", f"{fps:.0f} frames/s", f">= {target}",
+            note = " [non-default: show range band]" if name == "lightshow-1000" else ""
+            row(f"{n} drones ({name}, 10 s at 30 fps), motion {motion}{note}", f"{fps:.0f} frames/s", f">= {target}",
                 fps >= target if motion == "cv" else None)
 
 
 def bench_cli() -> None:
-    print("\n== whole `swarmtrack track` run, 1000 drones x 300 frames (reading and writing included)")
+    print("\n== whole `swarmtrack track` run, 1000 drones x 300 frames (reading and writing included;"
+          " NON-DEFAULT: the light show's flags)")
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-m", "swarmtrack.cli", "simulate", "lightshow-1000", "--seed", "1",
                         "--out", tmp], check=True, capture_output=True, cwd=ROOT)
@@ -242,19 +278,21 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="accuracy cases, one seed")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--memory-minutes", type=float, default=60.0, help="length of the memory run (default 60)")
-    ap.add_argument("--only", choices=("range", "identity", "speed", "cli", "memory"), help="run one section")
+    ap.add_argument("--only", choices=("range", "fifty", "identity", "speed", "cli", "memory"), help="run one section")
     args = ap.parse_args()
     try:
         os.sched_setaffinity(0, {0})
     except (AttributeError, OSError):
         pass
     seeds = args.seeds[:1] if args.quick else args.seeds
-    sections = {"range": lambda: bench_range(seeds), "identity": lambda: bench_identity(seeds), "speed": bench_speed,
+    sections = {"range": lambda: bench_range(seeds), "fifty": lambda: bench_fifty(seeds),
+                "identity": lambda: bench_identity(seeds), "speed": bench_speed,
                 "cli": bench_cli, "memory": lambda: bench_memory(args.memory_minutes)}
     if args.only:
         sections[args.only]()
         return
     bench_range(seeds)
+    bench_fifty(seeds)
     bench_identity(seeds)
     if not args.quick:
         bench_speed()
