@@ -13,7 +13,8 @@ Gaussian pixel noise and ideal lenses. The two here have what recorded data has:
     0.7-0.99, 0-3 clutter per image, merged blobs; 1-30 drones hovering, cruising,
     turning (up to 2 g) and manoeuvring at 0-20 m/s, leaving and entering the view,
     some hidden from all cameras but one for 1-15 s; ranges where the rig triangulates
-    (the widest pair's disparity at the far end of the band is >= 8 px).
+    (at the far end of the band the widest pair's disparity is >= 8 px and one frame's
+    stereo range std at the rig's worst noise is <= 0.3 m).
 
 ``consumer-network``
     Modelled on the description of a set of real flights (four consumer cameras around a
@@ -74,6 +75,8 @@ IMAGE_SIZES = ((1280, 720), (1920, 1080), (1440, 1080))
 MULTIVIEW_WINDOW_S = 0.05
 #: The ``random`` rig's far range: the widest pair's disparity there is at least this (px).
 MIN_DISPARITY_PX = 8.0
+#: ... and a single frame's stereo range std there is at most this (m), at the rig's worst noise.
+FAR_RANGE_STD_M = 0.3
 _CHECK_DT_S = 0.05
 
 #: Overrides of ``random`` and their defaults (None: drawn from the seed).
@@ -749,8 +752,17 @@ def _pick(value: object, drawn: float) -> float:
 
 
 # ============================================================================ random
-def _random_rig(rng: np.random.Generator, n_cameras: int, fps_override: float | None, drone_size_m: float
-                ) -> tuple[_RigInfo, float, np.ndarray, float, np.ndarray]:
+def _far_range_m(focal_px: float, baseline_m: float, sigma_px: float) -> float:
+    """The ``random`` rig's far range (m): where the widest pair still has ``MIN_DISPARITY_PX``
+    of disparity and a single frame's stereo range std ``Z² √2 σ / (f B)`` is at most
+    ``FAR_RANGE_STD_M`` (a flight a stereo tracker can follow to a metre, at the drawn noise)."""
+    by_disparity = focal_px * baseline_m / MIN_DISPARITY_PX
+    by_noise = math.sqrt(FAR_RANGE_STD_M * focal_px * baseline_m / (math.sqrt(2.0) * sigma_px))
+    return min(by_disparity, by_noise)
+
+
+def _random_rig(rng: np.random.Generator, n_cameras: int, fps_override: float | None, drone_size_m: float,
+                sigma_px: float = 1.0) -> tuple[_RigInfo, float, np.ndarray, float, np.ndarray]:
     """The ``random`` rig; also the baseline scale, the volume centre, its distance and the forward axis."""
     baseline = math.exp(rng.uniform(math.log(0.1), math.log(50.0)))
     focal = math.exp(rng.uniform(math.log(600.0), math.log(2500.0)))
@@ -765,7 +777,7 @@ def _random_rig(rng: np.random.Generator, n_cameras: int, fps_override: float | 
     ])
     b_max = _pairwise_max(pos)
     focals = np.clip(focal * rng.uniform(0.85, 1.18, n_cameras), 600.0, 2500.0)
-    z_far = float(focals.min()) * b_max / MIN_DISPARITY_PX
+    z_far = _far_range_m(float(focals.min()), b_max, sigma_px)
     near = max(3.0, 1.2 * b_max)
     far = max(near, min(300.0, float(focals.min()) * drone_size_m / 4.0))  # the drone >= 4 px wide there
     distance = float(np.clip(z_far * math.exp(rng.uniform(math.log(0.2), math.log(0.55))), near, far))
@@ -925,9 +937,10 @@ def random_setup(seed: int, overrides: Mapping[str, object] | None = None) -> Ra
         sensors.append(CameraSensor(_pick(v["pixel_sigma_px"], sig), float(eps), float(scale), math.inf,
                                     _pick(v["p_detect"], pd), _pick(v["clutter_per_image"], clutter),
                                     _pick(v["drop_prob"], drop)))
-    info, b_max, volume, distance, _ = _random_rig(rig_rng, n_cam, v["fps"], size_m)  # type: ignore[arg-type]
+    sigma_max = max(sensor.pixel_sigma_px for sensor in sensors[:n_cam])
+    info, b_max, volume, distance, _ = _random_rig(rig_rng, n_cam, v["fps"], size_m, sigma_max)  # type: ignore[arg-type]
     rig = info.rig
-    z_far = min(float(min(c.focal_px for c in rig.cameras)) * b_max / MIN_DISPARITY_PX, 1.6 * distance)
+    z_far = min(_far_range_m(float(min(c.focal_px for c in rig.cameras)), b_max, sigma_max), 1.6 * distance)
     band = v["range_m"] if v["range_m"] is not None else (max(0.5 * distance, 1.0), max(z_far, 0.6 * distance + 1.0))
     if v["drone_size_m"] is None:
         size_m = min(size_m, max(0.15 * distance, 0.1))  # no 1 m drones 3 m from a 10 cm stereo pair

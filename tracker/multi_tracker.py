@@ -55,10 +55,12 @@ _RESTORE_STREAK_FRAMES = 2  # one-view frames before a confirmed track's lost vi
 _RESTORE_MANOEUVRE = 0.5  # ... and only while its manoeuvre level is above this share of its top level
 _GHOST_HEIR_MAX_DIST_M = 3.0  # a removed ghost's heir lies within this of it (m): a pairing undone soon
 _HEIR_RATIO = 0.5  # a removed ghost's heir must be this much nearer than any other new pair it links to
-_RESTORE_MAX_ONE_VIEW_S = 1.0  # ... and only within this long of losing it
+_RESTORE_MAX_ONE_VIEW_S = 1.0  # ... within this long of losing the view
+_RESTORE_STALE_RANGE_S = 1e9  # ... or whose range has been dead-reckoned (one view) for longer than this
 _RESTORE_MAX_GAP_SECS = 0.2  # a lost view's candidate must repeat within this time (tracker._restore_stereo)
 _XYZXYZ = np.array([0, 1, 2, 0, 1, 2])  # an acceleration's axis for each state entry
 _SWAP_YOUNG_FRAMES = 15  # tracks this young are probed for a crossed partner (tracker.swap)
+_MULTIVIEW_WINDOW_S = 0.1  # views of one drone this close in time make a stereo hit (s)
 _TWO_POINT_WINDOW_S = 0.25  # births this recent may give a new birth its velocity (``_two_point_velocity``)
 _NOISE_REFRESH_S = 0.1  # data time between refreshes of the pixel-noise estimate
 _DEFAULT_PRIOR_WEIGHT = 20.0  # detections the default start of the pixel-noise estimate counts for
@@ -103,6 +105,7 @@ class MultiDroneTracker:
         # births of the last ``_TWO_POINT_WINDOW_S``: positions (m), covariances (m²), times (s)
         self._recent_births = (np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0))
         self._view_bits = 1 << np.arange(len(self._cameras), dtype=np.int64)
+        self._view_index = np.arange(len(self._cameras), dtype=np.int64)
         self._projector = _RigProjector(self._cameras)
         # a drone nobody sees may manoeuvre: its re-acquisition gate grows at this level (m/s²)
         self._unseen_accel_mps2 = max(cfg.accel_std_mps2, cfg.one_view_accel_mps2)
@@ -127,8 +130,8 @@ class MultiDroneTracker:
         self._level_cache: tuple[TrackTable | None, np.ndarray] = (None, np.zeros(0))
         self._heir_of: dict[int, int] = {}  # new track ID -> ID of the ghost it replaced (``_ghost_heirs``)
         self._restore_seen: dict[int, tuple] = {}  # track ID -> (time, point, covariance) of a lost view's candidate
-        self._tracks = TrackTable.empty(cfg.n_models)
-        self._dormant = TrackTable.empty(cfg.n_models)  # retired confirmed tracks
+        self._tracks = TrackTable.empty(cfg.n_models, len(self._cameras))
+        self._dormant = TrackTable.empty(cfg.n_models, len(self._cameras))  # retired confirmed tracks
         self._dormant_state_s = np.zeros(0)  # time each dormant state refers to (its retirement)
         self._next_id = 1
         self._time: float | None = None
@@ -147,6 +150,8 @@ class MultiDroneTracker:
         t = float(frame.time_s)
         self._advance_time(frame.frame, t)
         views = self._views(frame)
+        self._delivered = np.zeros(len(self._cameras), bool)  # cameras with an image this frame
+        self._delivered[[v for v, _, _ in views]] = True
         events: list[TrackEvent] = []
         self._retire_stale(frame.frame, t, events)
         track_dets, projections = self._associate(views)
@@ -813,14 +818,12 @@ class MultiDroneTracker:
         tr = self._tracks
         seen, self._restore_seen = self._restore_seen, {}
         # the rarest condition first: most frames end here
-        lone = (tr.q_scale > _RESTORE_MANOEUVRE * self.config.adaptive_max_scale) \
+        # A raised manoeuvre level says the range may have drifted; so does a long one-view
+        # stretch (dead reckoning along the ray, whatever the level).
+        span = tr.single_streak * self._dt
+        lone = (((tr.q_scale > _RESTORE_MANOEUVRE * self.config.adaptive_max_scale) & (span <= _RESTORE_MAX_ONE_VIEW_S))
+                | (span > _RESTORE_STALE_RANGE_S)) \
             & (tr.single_streak >= _RESTORE_STREAK_FRAMES)
-        if not _any(lone):
-            return
-        # Only soon after the view was lost: later the range's honest growth along the ray
-        # (``_add_line_of_sight_noise``) lets the plain gate take the view back, and a clutter
-        # point on the epipolar line must not restart a long one-view track elsewhere.
-        lone &= tr.single_streak * self._dt <= _RESTORE_MAX_ONE_VIEW_S
         if not _any(lone):
             return
         base = merge.assigned_dets if merge.assigned_dets is not None else merge.update_dets
@@ -932,12 +935,22 @@ class MultiDroneTracker:
         events: list[TrackEvent] = []
         updated = masks > 0
         every = _all(updated)  # the usual frame: no coasting, no one times out
-        stereo = _popcount(masks) >= 2
+        # A stereo hit: updated now, and by two or more cameras within ``_MULTIVIEW_WINDOW_S``
+        # (unsynchronised cameras rarely deliver in the same frame; their views of one drone
+        # still arrive within a frame interval of each other).
+        # Only in frames that show the rig is unsynchronised (images exposed off the frame time,
+        # or cameras missing from the frame): a synchronised rig counts per frame.
+        got = ((masks[:, None] >> self._view_index) & 1).astype(bool)
+        seen = np.where(got, t, tr.view_seen_s)
+        tentative = tr.status == _TENTATIVE
+        if self._view_shift is not None or not _all(self._delivered):
+            stereo = updated & (np.count_nonzero(seen >= t - _MULTIVIEW_WINDOW_S, axis=1) >= 2)
+        else:
+            stereo = _popcount(masks) >= 2
         window = (1 << cfg.confirm_window) - 1
         hits = ((tr.hits << 1) | stereo) & window
         n_frames = tr.n_frames + 1
         N = len(tr)
-        tentative = tr.status == _TENTATIVE
         was_confirmed = tr.status == _CONFIRMED
         if every:
             last, since = _full(N, t), np.zeros(N)
@@ -983,7 +996,7 @@ class MultiDroneTracker:
             for i in _indices(drop_tentative):
                 why = "not confirmed in time" if since[i] <= cfg.tentative_max_coast_secs else "lost before confirmation"
                 events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted", why))
-        tr = tr.with_(status=status, hits=hits, n_frames=n_frames, last_update_s=last,
+        tr = tr.with_(status=status, hits=hits, n_frames=n_frames, last_update_s=last, view_seen_s=seen,
                       last_views=masks if every else np.where(updated, masks, tr.last_views))
         if not every and _any(retire):
             self._retire(tr.select(retire), t, frame, events)
@@ -1442,6 +1455,9 @@ class MultiDroneTracker:
                           accel_mps2=np.zeros((n, 3)), accel_var=np.zeros(n), accel_in_mps2=np.zeros((n, 3)),
                           accel_in_var=np.zeros(n), turn_info=np.zeros(n), turn_moment=np.zeros(n),
                           turn_rate=np.zeros(n), last_views=np.zeros(n, np.int64),
+                          # the pair it was born from counts as its first hit, not as views
+                          # later hits may lean on: a ghost pair keeps one real view at most
+                          view_seen_s=_full((n, len(self._cameras)), -np.inf),
                           **self._new_models(x, P))
         self._tracks = self._tracks.concat(born)
         for k, old_id in heirs.items():

@@ -23,7 +23,7 @@ class TrackTable:
     evidence about its horizontal turn rate and ``turn_rate`` (rad/s, about +z) the shrunk
     rate its prediction input turns with (``tracker.motion.turn_rate_evidence``; with a turn
     rate, ``accel_mps2`` holds the rest of the acceleration), ``last_views`` the camera bit mask of its latest update (0: none
-    yet), ``swap_score`` the CUSUM of the evidence that its two-view pair is
+    yet), ``view_seen_s (N, V)`` the time each camera last updated it (-inf: never), ``swap_score`` the CUSUM of the evidence that its two-view pair is
     two drones crossed (``tracker.swap``, log-likelihood units, 0 when none); times are
     seconds on the frames' clock. With an IMM, ``model_x (N, r, 9)``, ``model_P (N, r, 9, 9)``
     and ``mode_probs (N, r)`` hold each motion model's state ``[p, v, a]`` (r = 0 otherwise)
@@ -50,12 +50,13 @@ class TrackTable:
     turn_moment: np.ndarray
     turn_rate: np.ndarray
     last_views: np.ndarray
+    view_seen_s: np.ndarray
     model_x: np.ndarray
     model_P: np.ndarray
     mode_probs: np.ndarray
 
     @staticmethod
-    def empty(n_models: int = 0) -> "TrackTable":
+    def empty(n_models: int = 0, n_cameras: int = 0) -> "TrackTable":
         return TrackTable(
             model_x=np.zeros((0, n_models, 9)), model_P=np.zeros((0, n_models, 9, 9)), mode_probs=np.zeros((0, n_models)),
             ids=np.zeros(0, np.int64), x=np.zeros((0, 6)), P=np.zeros((0, 6, 6)), status=np.zeros(0, np.int8),
@@ -63,7 +64,7 @@ class TrackTable:
             short_streak=np.zeros(0, np.int64), single_streak=np.zeros(0, np.int64), q_scale=np.zeros(0),
             swap_score=np.zeros(0), accel_mps2=np.zeros((0, 3)), accel_var=np.zeros(0),
             accel_in_mps2=np.zeros((0, 3)), accel_in_var=np.zeros(0), turn_info=np.zeros(0), turn_moment=np.zeros(0), turn_rate=np.zeros(0),
-            last_views=np.zeros(0, np.int64),
+            last_views=np.zeros(0, np.int64), view_seen_s=np.zeros((0, n_cameras)),
         )
 
     def __len__(self) -> int:
