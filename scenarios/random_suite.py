@@ -929,19 +929,23 @@ def random_setup(seed: int, overrides: Mapping[str, object] | None = None) -> Ra
     points = bool(v["points"]) if v["points"] is not None else points
     merge = _pick(v["merge_px"], merge)
     size_m = _pick(v["drone_size_m"], size_m)
-    sensors = []
+    sensors, drawn_sigmas = [], []
     for _ in range(6):  # always six draws, so n_cameras does not shift the later ones
         sig = math.exp(draw_rng.uniform(math.log(0.3), math.log(4.0)))
+        drawn_sigmas.append(sig)
         eps, scale = draw_rng.uniform(0.03, 0.10), draw_rng.uniform(3.0, 6.0)
         pd, clutter, drop = draw_rng.uniform(0.7, 0.99), draw_rng.uniform(0.0, 3.0), draw_rng.uniform(0.0, 0.02)
         sensors.append(CameraSensor(_pick(v["pixel_sigma_px"], sig), float(eps), float(scale), math.inf,
                                     _pick(v["p_detect"], pd), _pick(v["clutter_per_image"], clutter),
                                     _pick(v["drop_prob"], drop)))
-    sigma_max = max(sensor.pixel_sigma_px for sensor in sensors[:n_cam])
+    # the geometry follows the drawn noise, not an override of it: overriding a sensor setting
+    # keeps the flight (the same flight at another noise level)
+    sigma_max = max(drawn_sigmas[:n_cam])
     info, b_max, volume, distance, _ = _random_rig(rig_rng, n_cam, v["fps"], size_m, sigma_max)  # type: ignore[arg-type]
     rig = info.rig
     z_far = min(_far_range_m(float(min(c.focal_px for c in rig.cameras)), b_max, sigma_max), 1.6 * distance)
-    band = v["range_m"] if v["range_m"] is not None else (max(0.5 * distance, 1.0), max(z_far, 0.6 * distance + 1.0))
+    band = v["range_m"] if v["range_m"] is not None else (max(0.5 * distance, 1.0), max(z_far, 0.6 * distance + 1.0,
+                                                                                      1.2 * distance))
     if v["drone_size_m"] is None:
         size_m = min(size_m, max(0.15 * distance, 0.1))  # no 1 m drones 3 m from a 10 cm stereo pair
     return RandomSetup(rig, info.clock, info.r_max, tuple(sensors[:n_cam]), n_drones, points, merge, size_m,
