@@ -60,6 +60,7 @@ _RESTORE_STALE_RANGE_S = 1e9  # ... or whose range has been dead-reckoned (one v
 _RESTORE_MAX_GAP_SECS = 0.2  # a lost view's candidate must repeat within this time (tracker._restore_stereo)
 _XYZXYZ = np.array([0, 1, 2, 0, 1, 2])  # an acceleration's axis for each state entry
 _SWAP_YOUNG_FRAMES = 15  # tracks this young are probed for a crossed partner (tracker.swap)
+_ONE_VIEW_TURN_TAU_S = 4.0  # a track without stereo updates forgets its turn rate this slowly (s)
 _MULTIVIEW_WINDOW_S = 0.1  # views of one drone this close in time make a stereo hit (s)
 _TWO_POINT_WINDOW_S = 0.25  # births this recent may give a new birth its velocity (``_two_point_velocity``)
 _NOISE_REFRESH_S = 0.1  # data time between refreshes of the pixel-noise estimate
@@ -689,6 +690,8 @@ class MultiDroneTracker:
                 wv = (w_in * w_in) * (dt * dt)
                 d_info, d_moment = turn_rate_evidence(v_prior.T, sample.T, dP[0] + wv * pre[2], dP[2] + wv * pre[0],
                                                       dP[1] - wv * pre[1], scale=dt * dt)
+                if not isinstance(fed, float):  # rows without a stereo update keep their turn longer
+                    fade = np.where(stereo, fade, math.exp(-dt / max(cfg.turn_tau_s, _ONE_VIEW_TURN_TAU_S)))
                 info = info * fade + d_info * fed
                 moment = moment * fade + d_moment * fed
                 sample[0] += w_in * v[1]  # the turn input's part of the sample, w_in (ẑ × v), is not the rest's
@@ -1126,6 +1129,10 @@ class MultiDroneTracker:
         taken_over, coasting_rows = self._take_over_coasting(np.array([r for r in rows if int(r) not in reacquired],
                                                                       dtype=np.int64), t)
         reacquired.update(taken_over)
+        taken_one, one_view_rows = self._take_over_one_view(
+            np.array([r for r in rows if int(r) not in reacquired], dtype=np.int64), coasting_rows)
+        reacquired.update(taken_one)
+        coasting_rows = np.concatenate([coasting_rows, one_view_rows]).astype(np.int64)
         ids = self._tracks.ids.copy()
         for r in rows:
             old = reacquired.get(int(r))
@@ -1141,6 +1148,54 @@ class MultiDroneTracker:
             self._tracks = self._tracks.select(keep)
             self._alive_rows = self._alive_rows[keep]
         return events
+
+    def _take_over_one_view(self, rows: np.ndarray, taken: np.ndarray) -> tuple[dict[int, int], np.ndarray]:
+        """Hand the ID of a confirmed track that one camera alone has followed for a while to a
+        newly confirmed multi-view track on that camera's ray.
+
+        During a one-view stretch a track's range is dead-reckoned: its bearing stays right,
+        its range drifts with every unmodelled turn. When the other cameras see the drone again
+        their detections may lie outside its gates and start a new track, while the old one
+        keeps the one camera's bearing. The two are the same drone when the new track's
+        position, seen from the old track's camera, lies in the old track's bearing gate
+        (χ²₂ on both covariances and that camera's pixel noise) and its distance along the
+        ray is within reach of the stale range (an unmodelled 2 g over the one-view span,
+        plus 3 σ). Then the new track takes the old ID (one to one, nearest bearing first) and
+        the old one is removed."""
+        tr = self._tracks
+        if rows.size == 0:
+            return {}, np.zeros(0, np.int64)
+        views = tr.last_views
+        span = _one_view_span(tr, self._time)
+        old = (tr.status != _TENTATIVE) & (views != 0) & ((views & (views - 1)) == 0) \
+            & (span >= _RESTORE_MAX_GAP_SECS)
+        old[rows] = False
+        old[taken] = False
+        cand = _indices(old)
+        if cand.size == 0:
+            return {}, np.zeros(0, np.int64)
+        ri, ci, cost = [], [], []
+        for c in cand.tolist():
+            v = int(np.log2(views[c]))
+            cam = self._cameras[v]
+            uv_old, J_old, _ = cam.project_ideal_jacobian(tr.x[c:c + 1, :3])
+            uv_new, J_new, _ = cam.project_ideal_jacobian(tr.x[rows, :3])
+            S = J_new @ (tr.P[rows, :3, :3] + tr.P[c, :3, :3][None]) @ J_new.swapaxes(1, 2) \
+                + np.eye(2) * (2.0 * self._sigma2[v])
+            d = uv_new - uv_old
+            d2 = np.einsum("ki,kij,kj->k", d, np.linalg.inv(S), d)
+            centre = self._camera_centres[v]
+            along = np.linalg.norm(tr.x[rows, :3] - centre, axis=1) - np.linalg.norm(tr.x[c, :3] - centre)
+            reach = 0.5 * _MANOEUVRE_MPS2 * span[c] ** 2 + 3.0 * math.sqrt(float(np.trace(tr.P[c, :3, :3])))
+            ok = (d2 < self._gate2) & (np.abs(along) <= reach)
+            for k in _indices(ok).tolist():
+                ri.append(k)
+                ci.append(c)
+                cost.append(d2[k])
+        if not ri:
+            return {}, np.zeros(0, np.int64)
+        mr, mc = assign(np.asarray(ri), np.asarray(ci), np.asarray(cost), miss_cost=self._gate2)
+        return {int(rows[a]): int(tr.ids[b]) for a, b in zip(mr, mc)}, np.asarray(mc, np.int64)
 
     def _take_over_coasting(self, rows: np.ndarray, t: float) -> tuple[dict[int, int], np.ndarray]:
         """Hand the ID of a coasting track to a newly confirmed track that continues it.
@@ -1621,6 +1676,16 @@ def _stacked_projection(cameras):
         return np.concatenate(hs, axis=1), np.concatenate(Js, axis=1)
 
     return measure
+
+
+def _one_view_span(tracks: TrackTable, t: float) -> np.ndarray:
+    """(N,) seconds since a second camera last updated each track (how long its range has been
+    dead-reckoned); inf for one that never had two."""
+    seen = tracks.view_seen_s
+    if seen.shape[1] < 2:
+        return _full(len(tracks), np.inf)
+    second = -np.partition(-seen, 1, axis=1)[:, 1]  # the second most recent camera's last update
+    return t - second
 
 
 def _turning_mean(x: np.ndarray, turn_rate_radps: float, dt_s: float) -> np.ndarray:
