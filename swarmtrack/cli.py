@@ -190,8 +190,12 @@ SKY_CHOICES = ("clear", "hazy", "cloudy", "overcast", "dusk")
 def _add_tracker_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("tracker")
     g.add_argument("--pixel-sigma", type=float,
-                   help=f"assumed detection noise, px (default: the scenario's; {DETECTOR_PIXEL_SIGMA:g} for boxes the "
-                        "detector finds in --video/--images; else 1)")
+                   help="detection centre noise, px per axis: a prior for the per-camera noise the tracker estimates "
+                        f"from the data (default: a weak start at 2; {DETECTOR_PIXEL_SIGMA:g} for boxes the detector "
+                        "finds in --video/--images); with --pixel-noise fixed, the value used (default 1)")
+    g.add_argument("--pixel-noise", choices=("auto", "fixed"),
+                   help="auto (default): estimate each camera's detection noise online from the tracks' innovations; "
+                        "fixed: take --pixel-sigma as the truth for every camera")
     g.add_argument("--motion", choices=("cv", "imm"), help="motion model: cv = constant velocity (default), "
                    "imm = interacting constant velocity + constant acceleration (manoeuvring drones)")
     g.add_argument("--accel-std", type=float, help="constant-velocity process noise: white acceleration std, m/s² "
@@ -373,6 +377,8 @@ def _tracker_config(args: argparse.Namespace, *, default_sigma: float | None = N
     sigma = args.pixel_sigma if args.pixel_sigma is not None else default_sigma
     if sigma is not None:
         kw["pixel_sigma_px"] = sigma
+    if getattr(args, "pixel_noise", None) is not None:
+        kw["pixel_noise"] = args.pixel_noise
     for arg, key in (("accel_std", "accel_std_mps2"), ("max_coast", "max_coast_secs"), ("reacquire", "reacquire_secs"),
                      ("min_range", "min_range_m"), ("max_range", "max_range_m"), ("max_speed", "max_speed_mps"),
                      ("adaptive_max", "adaptive_max_scale"), ("accel_tau", "accel_tau_s"),
@@ -640,7 +646,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"demo: simulating {args.scenario} (seed {args.seed}) into {out}/")
     scenario = _simulate(args.scenario, args.seed, overrides, out)
     rig = load_rig(out / "rig.json")
-    config = _tracker_config(args, default_sigma=DETECTOR_PIXEL_SIGMA if from_images else overrides.get("pixel_sigma_px"))
+    # the demo tracks at default settings: nothing is taken from the scenario (its noise included)
+    config = _tracker_config(args, default_sigma=DETECTOR_PIXEL_SIGMA if from_images else None)
     n_frames = int(scenario.meta["n_frames"])
     detector = None
     if from_images:
