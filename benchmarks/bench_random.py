@@ -4,7 +4,7 @@ against an oracle bound, plus the consumer-camera network.
 Run:
 
     python benchmarks/bench_random.py                 # dev seeds 0-49, held-out 1000-1049, consumer network
-    python benchmarks/bench_random.py --quick         # 10 + 10 seeds (0-9, 1000-1009), consumer network
+    python benchmarks/bench_random.py --quick         # 10 + 10 seeds (0-9, 1000-1009), network seeds 0, 100
     python benchmarks/bench_random.py --heldout --json out.json --verbose
     python benchmarks/bench_random.py --seeds 3-7     # just these seeds of the random scenario
 
@@ -14,13 +14,13 @@ noise, not its motion), because on a real flight nobody tells the tracker either
 
 ``random`` draws the rig, noise, motion and timing from the seed: seeds 0-49 are the
 development set (look at them while tuning), 1000-1049 the held-out set (look at them only to
-report). Scoring (``Scoring``; ``--min-views``, ``--match-frac``, ``--match-m``): its drones fly
-at up to a few hundred metres from rigs whose widest pair may see only 8 px of disparity at
-the far end, so a 1 m match radius fails even the oracle there (its MOTA at 1 m is printed
-for reference). A track matches a drone within ``max(1 m, 5 % of the far end of the seed's
-range band)``, and truth rows seen by fewer than 2 cameras within 50 ms (``visible_views``,
-the scenario's own count) are "don't care": nobody can place a drone in 3-D from one view.
-Each seed's figures:
+report). Scoring (``Scoring``; ``--min-views``, ``--match-m``, ``--match-frac``): a track
+matches a drone within 1 m (evaluate's default), and truth rows seen by fewer than 2 cameras
+within 50 ms (``visible_views``, the scenario's own count) are "don't care": a drone seen by
+one camera since it appeared cannot be placed in 3-D by anyone. MOTA with every visible row
+counted (evaluate's defaults) is printed below, for the tracker and the oracle. For flights
+far beyond what the rig triangulates to 1 m, ``--match-frac F`` widens the radius to
+``max(--match-m, F x the far end of the seed's range band)``. Each seed's figures:
 
 - MOTA, IDF1 (``scenarios.metrics.evaluate`` with that radius; origin the rig centre);
 - ID switches per drone-minute (switches / (ground-truth rows x frame interval / 60 s));
@@ -94,6 +94,7 @@ DEV_SEEDS = list(range(0, 50))
 HELDOUT_SEEDS = list(range(1000, 1050))
 QUICK_DEV, QUICK_HELDOUT = DEV_SEEDS[:10], HELDOUT_SEEDS[:10]
 CN_DEV, CN_HELDOUT = [0, 1, 2], [100, 101, 102]
+QUICK_CN_DEV, QUICK_CN_HELDOUT = CN_DEV[:1], CN_HELDOUT[:1]
 CN_BAND_M = (60.0, 90.0)
 OVERLAY_COPIES = 4
 OVERLAY_DURATION_S = 60.0  # the overlay flight is cut to 1 min: four drones for 4 min would add minutes to a run
@@ -160,20 +161,20 @@ def scenario_summary(s) -> dict[str, Any]:
 @dataclass(frozen=True)
 class Scoring:
     """How the ``random`` runs are scored (see the module docstring): truth rows seen by fewer
-    than ``min_views`` cameras are "don't care"; a track matches a drone within
-    ``match_m`` when given, else ``max(1 m, match_frac x the far end of the range band)``."""
+    than ``min_views`` cameras are "don't care"; a track matches a drone within ``match_m``,
+    or ``max(match_m, match_frac x the far end of the range band)`` with ``match_frac``."""
 
     min_views: int = 2
-    match_frac: float = 0.05
-    match_m: float | None = None
+    match_m: float = 1.0
+    match_frac: float | None = None
 
     def radius_m(self, s) -> float:
-        if self.match_m is not None:
+        if not self.match_frac:
             return float(self.match_m)
         band = s.meta.get("params", {}).get("range_m")
         far = float(band[1]) if band is not None else float(np.max(np.linalg.norm(
             s.truth.position - rig_centre(s.rig), axis=1), initial=0.0))
-        return max(1.0, self.match_frac * far)
+        return max(float(self.match_m), self.match_frac * far)
 
 
 def run_random_seed(name: str, seed: int, scoring: Scoring) -> dict[str, Any]:
@@ -386,8 +387,8 @@ ORACLE_OF = {"mota": "oracle_mota", "idf1": "oracle_idf1", "rmse_m": "oracle_rms
 def print_random_set(label: str, name: str, seeds: list[int], rows: list[dict], scoring: Scoring,
                      verbose: bool) -> dict[str, Any]:
     summ = summarise_random(rows)
-    how = (f"match within {scoring.match_m:g} m" if scoring.match_m is not None else
-           f"match within max(1 m, {100 * scoring.match_frac:g} % of the far range)")
+    how = (f"match within {scoring.match_m:g} m" if not scoring.match_frac else
+           f"match within max({scoring.match_m:g} m, {100 * scoring.match_frac:g} % of the far range)")
     print(f"\n== {label}: {name}, seeds {_ranges(seeds)} ({len(rows)} ran), tracker at default settings;"
           f" {how}, truth seen by < {scoring.min_views} cameras is don't-care")
     if not rows:
@@ -513,7 +514,7 @@ def main() -> None:
     ap.add_argument("--dev", action="store_true", help="development seeds only (0-49)")
     ap.add_argument("--heldout", action="store_true", help="held-out seeds only (1000-1049)")
     ap.add_argument("--seeds", help="these seeds of the random scenario instead, e.g. 3-7 or 0,5,1000-1004")
-    ap.add_argument("--quick", action="store_true", help="10 + 10 seeds (0-9, 1000-1009)")
+    ap.add_argument("--quick", action="store_true", help="10 + 10 seeds (0-9, 1000-1009); network seeds 0 and 100")
     ap.add_argument("--json", help="write every per-seed row and the summaries here")
     ap.add_argument("--verbose", action="store_true", help="print per-seed rows")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
@@ -526,12 +527,13 @@ def main() -> None:
                     help=f"length of the overlay flight, s (default {OVERLAY_DURATION_S:g}; 0: the scenario's own)")
     ap.add_argument("--min-views", type=int, default=Scoring.min_views,
                     help=f"random: truth rows seen by fewer cameras are don't-care (default {Scoring.min_views})")
-    ap.add_argument("--match-frac", type=float, default=Scoring.match_frac,
-                    help=f"random: match radius as a share of the far range, >= 1 m (default {Scoring.match_frac})")
-    ap.add_argument("--match-m", type=float, help="random: a fixed match radius (m) instead")
+    ap.add_argument("--match-m", type=float, default=Scoring.match_m,
+                    help=f"random: match radius, m (default {Scoring.match_m:g})")
+    ap.add_argument("--match-frac", type=float,
+                    help="random: widen the radius to this share of the seed's far range (at least --match-m)")
     args = ap.parse_args()
     t_start = time.perf_counter()
-    scoring = Scoring(args.min_views, args.match_frac, args.match_m)
+    scoring = Scoring(args.min_views, args.match_m, args.match_frac)
     name = args.scenario or (RANDOM if RANDOM in SCENARIOS else "maneuver")
     if name not in SCENARIOS:
         raise SystemExit(f"unknown scenario {name!r}; have {sorted(SCENARIOS)}")
@@ -552,7 +554,8 @@ def main() -> None:
         if net not in SCENARIOS:
             print(f"note: {net!r} is not in scenarios.catalog yet: its section is skipped")
         else:
-            net_sets = {k: v for k, v in (("development", CN_DEV), ("held-out", CN_HELDOUT)) if k in sets}
+            dev, held = (QUICK_CN_DEV, QUICK_CN_HELDOUT) if args.quick else (CN_DEV, CN_HELDOUT)
+            net_sets = {k: v for k, v in (("development", dev), ("held-out", held)) if k in sets}
     jobs = []
     for seeds in net_sets.values():  # first: 4-minute flights, the longest jobs
         jobs += [("network", net, s, None) for s in seeds]

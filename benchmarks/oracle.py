@@ -38,8 +38,10 @@ prior mean comes from the same detections, but with 5x the triangulation std it 
 Lifecycle, as the tracker's (its defaults): a filter without an update for more than
 ``max_coast_secs`` (1 s) is dropped; an update whose NIS is outside the tracker's gate
 (the chi-square quantile ``gate_prob``, 0.9999, of its dof) is not applied, and after
-``max_gate_misses`` (3) such updates in a row the filter is dropped (it has diverged, e.g.
-over a long one-camera stretch); a filter faster than ``max_speed_mps`` (60 m/s) is dropped.
+``max_gate_misses`` (3) such detections of one camera in a row the filter is dropped (it
+has diverged: over a long one-camera stretch the range drifts, and when a second camera
+sees the drone again its detections no longer fit while the first camera's still do); a
+filter faster than ``max_speed_mps`` (60 m/s) is dropped.
 A dropped drone is restarted as above when two cameras see it again; its track id stays
 the drone id (an oracle never switches).
 
@@ -98,7 +100,7 @@ class OracleConfig:
     prior_scale : the initial position std is this times the triangulation std.
     max_coast_secs : a filter with no update for longer is dropped (s).
     gate_prob : an update with NIS beyond this chi-square quantile of its dof is not applied.
-    max_gate_misses : this many such updates in a row drop the filter.
+    max_gate_misses : this many such detections of one camera in a row drop the filter.
     max_speed_mps : a filter faster than this is dropped.
     iekf_iterations : linearisations of the image-space update (as the tracker's).
     """
@@ -319,12 +321,16 @@ def oracle_tracks(
 class _FilterBank:
     """The filters of all drones: state arrays over drones, stepped one event at a time."""
 
+    _G_POWER = np.array([2.0, 2.0, 2.0, 1.0, 1.0, 1.0])
+
     def __init__(self, rig: Rig, noise: PixelNoise, cfg: OracleConfig, n_drones: int) -> None:
         self.rig, self.noise, self.cfg = rig, noise, cfg
         self.heavy_tailed = noise.heavy_tailed
         self.cameras = list(rig.cameras)
         self.core_var = noise.sigma_px**2
         self.projections = np.stack([c.projection for c in rig.cameras])
+        self._F1_minus_I = cv_transition(1.0) - np.eye(6)
+        self._Q1 = cv_process_noise(1.0, 1.0)
         D, V = n_drones, len(rig)
         self.gate = cfg.gate_chi2(2 * V)
         self.x = np.zeros((D, 6))
@@ -333,7 +339,7 @@ class _FilterBank:
         self.t_upd = np.full(D, -math.inf)  # last applied update (s)
         self.live = np.zeros(D, bool)
         self.scale = np.ones(D)  # adaptive process-noise level, times calm
-        self.misses = np.zeros(D, np.int64)  # updates in a row outside the gate
+        self.misses = np.zeros((D, V), np.int64)  # per camera: its detections in a row outside the gate
         self.last_seen = np.full((D, V), -math.inf)  # per camera: its last applied update (s)
         self.pend_t = np.full((D, V), -math.inf)  # while not live: each camera's latest detection time
         self.pend_px = np.zeros((D, V, 2))
@@ -389,7 +395,8 @@ class _FilterBank:
         self.P[d, :3, :3] = cfg.prior_scale**2 * C + (cfg.init_speed_std_mps * span) ** 2 * np.eye(3)
         self.P[d, 3:, 3:] = cfg.init_speed_std_mps**2 * np.eye(3)
         self.t[d] = self.t_upd[d] = min(cam_time.values())
-        self.live[d], self.scale[d], self.misses[d] = True, 1.0, 0
+        self.live[d], self.scale[d] = True, 1.0
+        self.misses[d] = 0
         self.last_seen[d] = -math.inf
         pend_px = self.pend_px[d].copy()
         self.pend_t[d] = -math.inf
@@ -419,18 +426,20 @@ class _FilterBank:
         return self.cfg.accel_std_mps2 * np.where(stereo, self.scale[rows], 1.0)
 
     def _predicted(self, rows: np.ndarray, dt: np.ndarray, level: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rows' states predicted over ``dt (n,)`` (may be negative: ``Q`` of ``|dt|``), grouped by equal ``dt``."""
+        """Rows' states predicted over ``dt (n,)`` s each (negative: backwards, with ``Q`` of ``|dt|``)."""
         x, P = self.x[rows], self.P[rows]  # (copies: fancy indexing)
-        if dt.size == 1 or np.all(dt == dt[0]):
-            groups = [(float(dt[0]), slice(None))]
-        else:
-            steps, inverse = np.unique(np.round(dt, 12), return_inverse=True)
-            groups = [(step, np.flatnonzero(inverse == k)) for k, step in enumerate(steps.tolist())]
-        for step, g in groups:
-            if step == 0.0:
-                continue
-            Q = cv_process_noise(abs(step), 1.0)[None] * np.square(level[g])[:, None, None]  # Q(σ) = σ² Q(1)
-            x[g], P[g] = kalman.predict(x[g], P[g], cv_transition(step), Q)  # P = F P F' + Q
+        if dt.size == 1 or np.all(dt == dt[0]):  # one step for all: the tracker's own predict
+            if dt[0] == 0.0:
+                return x, P
+            Q = cv_process_noise(abs(float(dt[0])), 1.0)[None] * np.square(level)[:, None, None]  # Q(σ) = σ² Q(1)
+            return kalman.predict(x, P, cv_transition(float(dt[0])), Q)  # P = F P F' + Q
+        # one step per row, from the same matrices: F(dt) = I + dt (F(1) - I), and
+        # Q(dt) = G Q(1) G with G = diag(dt², dt², dt², dt, dt, dt) (Q's entries go as dt⁴, dt³, dt²)
+        F = np.eye(6) + dt[:, None, None] * self._F1_minus_I
+        g = np.abs(dt)[:, None] ** self._G_POWER
+        Q = self._Q1 * (g[:, :, None] * g[:, None, :]) * np.square(level)[:, None, None]
+        x = np.einsum("nij,nj->ni", F, x)
+        P = kalman.symmetrize(F @ P @ F.swapaxes(-1, -2) + Q)  # P = F P F' + Q
         return x, P
 
     def _update(self, t: float, rows: np.ndarray, cams: np.ndarray, z: np.ndarray, valid: np.ndarray) -> None:
@@ -479,12 +488,15 @@ class _FilterBank:
         self.last_seen[ok] = seen[inside]
         self.t_upd[ok] = t_rows[inside]
         self.updated[ok] = True
-        misses = np.where(inside, 0, self.misses[rows] + 1)
+        # per camera: a camera whose detections keep failing the gate while another camera's
+        # pass (one view followed the drone and the range drifted) drops the filter too
+        misses = self.misses[rows]
+        misses[:, cams] = np.where(valid, np.where(inside[:, None], 0, misses[:, cams] + 1), misses[:, cams])
         self.misses[rows] = misses
         hot = inside & stereo & (nis > cfg.adaptive_nis_factor * dof)
         self.scale[rows] = np.where(hot, np.minimum(scale * 1.5, cfg.adaptive_max_scale), scale)
         v = self.x[rows, 3:]
-        lost = (misses >= cfg.max_gate_misses) | ((v * v).sum(axis=1) > cfg.max_speed_mps**2)
+        lost = (misses.max(axis=1) >= cfg.max_gate_misses) | ((v * v).sum(axis=1) > cfg.max_speed_mps**2)
         if lost.any():
             self._drop(rows[lost])
 
@@ -493,6 +505,8 @@ class _FilterBank:
         """(n, k) variance factor of each detection: 1 (core) or ``outlier_scale²`` (wide), the
         component with the larger posterior probability given the detection's innovation."""
         n, k = valid.shape
+        if n == 1 and k == 1:  # the usual event (one drone in one image), in scalars
+            return np.array([[self._one_component(int(cams[0]), z[0, 0] - h[0], J[0], P[0, :3, :3])]])
         frac, scale = self.noise.outlier_fraction[cams], self.noise.outlier_scale[cams]
         y = z - h.reshape(n, k, 2)  # (n, k, 2)
         Jc = J.reshape(n, k, 2, 3)
@@ -506,6 +520,21 @@ class _FilterBank:
             log_odds = log_odds - sign * 0.5 * (maha + np.log(det))  # + log N(y; 0, S) of that component
         wide = valid & (frac > 0) & (log_odds > 0)
         return np.where(wide, scale**2, 1.0)
+
+    def _one_component(self, cam: int, y: np.ndarray, J: np.ndarray, P_pos: np.ndarray) -> float:
+        """:meth:`_noise_component` of one detection: innovation ``y (2,)``, Jacobian ``J (2, 3)``."""
+        frac, scale = float(self.noise.outlier_fraction[cam]), float(self.noise.outlier_scale[cam])
+        if frac <= 0.0:
+            return 1.0
+        (hp00, hp01), (_, hp11) = (J @ P_pos @ J.T).tolist()
+        y0, y1 = float(y[0]), float(y[1])
+        log_odds = math.log(frac) - math.log1p(-frac)
+        for sign, factor in ((1.0, scale * scale), (-1.0, 1.0)):
+            r = float(self.core_var[cam]) * factor
+            a, b, d = hp00 + r, hp01, hp11 + r
+            det = a * d - b * b
+            log_odds -= sign * 0.5 * ((d * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / det + math.log(det))
+        return scale * scale if log_odds > 0.0 else 1.0
 
     # -- output
     def report(self, f: int, t: float) -> None:

@@ -29,8 +29,9 @@ def test_within_1m_looks_at_every_track_of_the_frame() -> None:
 def test_match_radius() -> None:
     s = build_scenario("seed-airsim", seed=0, duration_s=0.2, n_drones=1)  # band 3-12 m
     assert Scoring().radius_m(s) == 1.0
-    assert Scoring(match_frac=0.5).radius_m(s) == 6.0
     assert Scoring(match_m=2.5).radius_m(s) == 2.5
+    assert Scoring(match_frac=0.5).radius_m(s) == 6.0
+    assert Scoring(match_frac=0.01).radius_m(s) == 1.0
 
 
 def test_overlay_copies_are_the_flight_shifted_in_time() -> None:
