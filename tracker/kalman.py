@@ -267,20 +267,25 @@ def schmidt_update(
     innovation: np.ndarray,
     H: np.ndarray,
     R: np.ndarray,
-    keep: np.ndarray,
+    ray: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Update with some state directions held as *consider* parameters (Schmidt–Kalman).
+    """Update of a 2-pixel measurement with the position and velocity along ``ray`` held as
+    *consider* parameters (Schmidt–Kalman).
 
-    The optimal gain ``K = P H' S⁻¹`` is projected by ``keep (N, n, n)`` (``K ← keep K``): the
-    directions ``keep`` removes are not corrected by this measurement, though their uncertainty
-    still shapes the gain of the others. The Joseph form ``(I - KH) P (I - KH)' + K R K'`` is the
-    exact covariance for any gain, so ``P`` stays symmetric positive definite and honest. Used for
-    bearings from a single camera, which say nothing about the range along that camera's ray.
+    Shapes: ``x (N, 6)``, ``P (N, 6, 6)``, ``innovation (N, 2)``, ``H (N, 2, 6)``, ``R (N, 2, 2)``,
+    ``ray (N, 3)`` unit vectors. The optimal gain ``K = P H' S⁻¹`` loses its components along
+    ``ray`` in the position and in the velocity block (``K ← (I - u u') K`` per block): those
+    directions are not corrected by this measurement, though their uncertainty still shapes
+    the gain of the others. The Joseph form ``(I - KH) P (I - KH)' + K R K'`` is the exact
+    covariance for any gain, so ``P`` stays symmetric positive definite and honest. Used for
+    bearings from a single camera, which say nothing about the range along its ray.
     """
-    Ht = np.swapaxes(H, -1, -2)
-    PHt = P @ Ht
-    S_inv = np.linalg.inv(symmetrize(H @ PHt + R))
-    K = keep @ (PHt @ S_inv)
+    PHt = P @ np.swapaxes(H, -1, -2)  # (N, 6, 2)
+    S_inv = _inverse_2x2(symmetrize(H @ PHt + R))
+    K = PHt @ S_inv
+    u = ray[:, :, None]  # (N, 3, 1)
+    for block in (slice(0, 3), slice(3, 6)):
+        K[:, block] -= u @ (np.swapaxes(u, 1, 2) @ K[:, block])  # (I - u u') K_block
     x_new = x + (K @ innovation[..., None])[..., 0]
     I_KH = np.eye(x.shape[-1]) - K @ H
     P_new = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)

@@ -60,10 +60,11 @@ _RESTORE_STALE_RANGE_S = 1e9  # ... or whose range has been dead-reckoned (one v
 _RESTORE_MAX_GAP_SECS = 0.2  # a lost view's candidate must repeat within this time (tracker._restore_stereo)
 _XYZXYZ = np.array([0, 1, 2, 0, 1, 2])  # an acceleration's axis for each state entry
 _SWAP_YOUNG_FRAMES = 15  # tracks this young are probed for a crossed partner (tracker.swap)
+_CONSIDER_AFTER_S = 0.1  # one-view updates hold the range as a consider parameter after this long (s)
 _ONE_VIEW_TURN_TAU_S = 4.0  # a track without stereo updates forgets its turn rate this slowly (s)
 _MULTIVIEW_WINDOW_S = 0.1  # views of one drone this close in time make a stereo hit (s)
 _TWO_POINT_WINDOW_S = 0.25  # births this recent may give a new birth its velocity (``_two_point_velocity``)
-_NOISE_REFRESH_S = 0.1  # data time between refreshes of the pixel-noise estimate
+_NOISE_REFRESH_S = 0.25  # data time between refreshes of the pixel-noise estimate
 _DEFAULT_PRIOR_WEIGHT = 20.0  # detections the default start of the pixel-noise estimate counts for
 _DEFAULT_CAMERA_WEIGHT = 10.0  # detections a camera needs before its estimate leaves the rig's pooled one
 _GIVEN_PRIOR_WEIGHT = 500.0  # both, when the user gives the noise (``pixel_sigma_px``)
@@ -107,6 +108,10 @@ class MultiDroneTracker:
         self._recent_births = (np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0))
         self._view_bits = 1 << np.arange(len(self._cameras), dtype=np.int64)
         self._view_index = np.arange(len(self._cameras), dtype=np.int64)
+        # camera index of a one-bit view mask (a table while masks are small)
+        self._bit_table = np.full(1 << len(self._cameras), -1, np.int64) if len(self._cameras) <= 16 else None
+        if self._bit_table is not None:
+            self._bit_table[1 << self._view_index] = self._view_index
         self._projector = _RigProjector(self._cameras)
         # a drone nobody sees may manoeuvre: its re-acquisition gate grows at this level (m/s²)
         self._unseen_accel_mps2 = max(cfg.accel_std_mps2, cfg.one_view_accel_mps2)
@@ -278,20 +283,22 @@ class MultiDroneTracker:
         if not _any(single):
             return
         rows = _indices(single)
-        cam = np.log2(views[rows]).astype(np.int64)
-        los = tr.x[rows, :3] - self._camera_centres[cam]
-        los /= np.maximum(np.linalg.norm(los, axis=1, keepdims=True), _MIN_DEPTH_M)
         # the track's own evidence of acceleration (twice its running estimate, before the
         # view was lost) on top of its level, capped at the one-view level: a hovering drone's
         # range stays tight, a manoeuvring one's opens up
         a2 = np.square(tr.accel_mps2[rows]).sum(axis=1)
         extra = np.minimum(np.maximum(self.config.one_view_accel_mps2**2 - self._level_variance(tr)[rows], 0.0), 4.0 * a2)
-        uu = (los[:, :, None] * los[:, None, :]) * extra[:, None, None]
+        if not _any(extra > 0):
+            return
+        los = tr.x[rows, :3] - self._camera_centres[self._view_of_bit(views[rows])]
+        los *= (np.sqrt(extra) / np.maximum(np.linalg.norm(los, axis=1), _MIN_DEPTH_M))[:, None]
+        uu = los[:, :, None] * los[:, None, :]  # extra · u u' (n, 3, 3)
         g0, g1 = 0.5 * dt * dt, dt
-        P[rows, :3, :3] += (g0 * g0) * uu
-        P[rows, :3, 3:] += (g0 * g1) * uu
-        P[rows, 3:, :3] += (g0 * g1) * uu
-        P[rows, 3:, 3:] += (g1 * g1) * uu
+        Q = np.empty((rows.size, 6, 6))  # G G' ⊗ u u'
+        Q[:, :3, :3] = (g0 * g0) * uu
+        Q[:, :3, 3:] = Q[:, 3:, :3] = (g0 * g1) * uu
+        Q[:, 3:, 3:] = (g1 * g1) * uu
+        P[rows] += Q
 
     def _predict_imm(self, tracks: TrackTable, dt: float) -> TrackTable:
         """IMM interaction + per-model prediction; ``x``/``P`` become the combined prediction
@@ -545,7 +552,12 @@ class MultiDroneTracker:
         if not _any(single):
             return
         rows = _indices(single)
-        cam = np.log2(masks[rows]).astype(np.int64)
+        # (an isolated one-view frame teaches the EKF next to nothing false about the range: only
+        # tracks one camera has held for ``_CONSIDER_AFTER_S`` are redone)
+        rows = rows[_seen_span(prior.view_seen_s[rows], self._time) >= _CONSIDER_AFTER_S]
+        if rows.size == 0:
+            return
+        cam = self._view_of_bit(masks[rows])
         ideal_by_view = {v: ideal for v, _, ideal in views}
         n = rows.size
         y, H = np.empty((n, 2)), np.zeros((n, 2, 6))
@@ -562,12 +574,8 @@ class MultiDroneTracker:
                 H[sel, :, 3:] = J * self._view_shift[v]
         u = prior.x[rows, :3] - self._camera_centres[cam]
         u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), _MIN_DEPTH_M)
-        across = np.eye(3) - u[:, :, None] * u[:, None, :]
-        keep = np.zeros((n, 6, 6))
-        keep[:, :3, :3] = across
-        keep[:, 3:, 3:] = across
-        R = var[:, None, None] * np.eye(2)
-        x_new, P_new = kalman.schmidt_update(prior.x[rows], prior.P[rows], y, H, R, keep)
+        R = var[:, None, None] * _EYE2
+        x_new, P_new = kalman.schmidt_update(prior.x[rows], prior.P[rows], y, H, R, u)
         x, P = self._tracks.x.copy(), self._tracks.P.copy()
         x[rows], P[rows] = x_new, P_new
         self._tracks = self._tracks.with_(x=x, P=P)
@@ -627,6 +635,12 @@ class MultiDroneTracker:
         if self._sigma2_uniform is not None:
             self._R_px = np.eye(2) * self._sigma2_uniform
         self._matcher.set_pixel_sigma(float(np.sqrt(self._sigma2.max())))
+
+    def _view_of_bit(self, masks: np.ndarray) -> np.ndarray:
+        """Camera index of each one-bit view mask."""
+        if self._bit_table is not None:
+            return self._bit_table[masks]
+        return np.log2(masks).astype(np.int64)
 
     @property
     def pixel_sigma_px(self) -> dict[str, float]:
@@ -1681,9 +1695,13 @@ def _stacked_projection(cameras):
 def _one_view_span(tracks: TrackTable, t: float) -> np.ndarray:
     """(N,) seconds since a second camera last updated each track (how long its range has been
     dead-reckoned); inf for one that never had two."""
-    seen = tracks.view_seen_s
+    return _seen_span(tracks.view_seen_s, t)
+
+
+def _seen_span(seen: np.ndarray, t: float) -> np.ndarray:
+    """:func:`_one_view_span` of per-camera last-update times ``seen (n, V)``."""
     if seen.shape[1] < 2:
-        return _full(len(tracks), np.inf)
+        return _full(seen.shape[0], np.inf)
     second = -np.partition(-seen, 1, axis=1)[:, 1]  # the second most recent camera's last update
     return t - second
 
@@ -1786,6 +1804,7 @@ def _pixel_noise(m: int, sigma_px: float) -> np.ndarray:
 #: Flat indices into a (6, 6) covariance: velocity (x, x), (x, y), (y, y), (z, z).
 _VV_ENTRIES = np.array([21, 22, 28, 35])
 _ADJUGATE_2X2 = np.array([1.0, -1.0, -1.0, 1.0])  # flat (d, c, b, a) -> the adjugate of [[a, b], [c, d]]
+_EYE2 = np.eye(2)
 _STATUS_OF_UPDATED = np.array([_COASTING, _CONFIRMED], np.int8)  # a confirmed-like track's status, by update
 _POS_VEL_NORMS = np.repeat(np.eye(2), 3, axis=0)  # (6, 2): squared state -> |p|², |v|²
 #: Columns of a track's motion estimates, which a restart forgets.

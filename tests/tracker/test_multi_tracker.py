@@ -422,3 +422,24 @@ def test_a_camera_clock_offset_in_the_rig_is_applied():
         np.array([[900.0, 500.0]]), np.zeros((1, 2)), np.ones(1))})
     tracker.step(frame)
     assert tracker._det_shift[1].tolist() == [pytest.approx(0.02)]
+
+
+def test_point_detections_track_as_well_as_boxes():
+    # The same flight with boxes and with w = h = 0 (hand-placed points, a point detector):
+    # the size cues switch off, they must not turn wrong.
+    from dataclasses import replace as dc_replace
+
+    from scenarios.catalog import build_scenario
+    from scenarios.metrics import evaluate
+    from swarmtrack.pipeline import collect_tracks, frames_from_table
+
+    s = build_scenario("maneuver", seed=2, duration_s=8.0)
+    scores = {}
+    for kind, det in (("boxes", s.detections), ("points", dc_replace(s.detections, sizes_px=np.zeros_like(s.detections.sizes_px)))):
+        frames = frames_from_table(s.rig, det, n_frames=s.meta["n_frames"], fps=s.meta["params"]["fps"],
+                                   dropped=s.meta["dropped_frames"])
+        tracker = MultiDroneTracker(s.rig, TrackerConfig())
+        scores[kind] = evaluate(s.truth, collect_tracks(tracker.step(f) for f in frames))
+    assert scores["points"].num_switches <= scores["boxes"].num_switches
+    assert scores["points"].mota >= scores["boxes"].mota - 0.01
+    assert scores["points"].mota > 0.9
