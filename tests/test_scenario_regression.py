@@ -21,7 +21,7 @@ def _run(name: str, seed: int, config: dict | None = None, **overrides):
     params = s.meta["params"]
     frames = frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=params["fps"],
                                dropped=s.meta["dropped_frames"])
-    tracker = MultiDroneTracker(s.rig, TrackerConfig(pixel_sigma_px=params["pixel_sigma_px"], **(config or {})))
+    tracker = MultiDroneTracker(s.rig, TrackerConfig(**(config or {})))  # default settings: noise estimated
     results = list(tracker.run(frames))
     centre = np.mean([c.center_world for c in s.rig.cameras], axis=0)
     return s, evaluate(s.truth, collect_tracks(results), origin_world=centre)
@@ -93,3 +93,33 @@ def test_swarm50_one_view_drones_paired_into_a_ghost_are_separated() -> None:
     # view appears: 19 false positives in all (62 before), MOTA 0.991 (0.989).
     _, ev = _run("swarm-50", 6, pixel_sigma_px=0.5)
     assert ev.num_false_positives <= 35 and ev.num_switches == 0 and ev.mota >= 0.99
+
+
+# ------------------------------------------------------------------ data the tracker was not tuned on
+def test_unsynchronised_random_rig_at_default_settings() -> None:
+    # random seed 7 (a development seed): 3 cameras at 50 / 59.94 / 25 fps with clock offsets,
+    # point detections, heavy-tailed noise; one of the cameras never sees the drone.
+    s, ev = _run("random", 7)
+    assert ev.mota >= 0.95  # measured 0.996
+    assert ev.num_switches == 0
+
+
+def test_consumer_network_keeps_one_id_and_a_metre_where_two_cameras_see_the_drone() -> None:
+    s, ev = _run("consumer-network", 0, duration_s=40.0)
+    multi = set(s.truth.frame[s.truth.visible_views >= 2].tolist())  # one drone: a frame is a truth row
+    matched = set(ev.pairs.frame.tolist())  # matches within 1 m
+    assert ev.num_track_ids <= 2
+    assert ev.num_switches <= 1
+    assert len(matched & multi) >= 0.95 * len(multi)
+
+
+@pytest.mark.parametrize("sigma", [0.5, 3.0])
+def test_the_pixel_noise_estimate_finds_the_detectors_noise(sigma: float) -> None:
+    s = build_scenario("swarm-50", seed=1, pixel_sigma_px=sigma)  # 30 s: the estimate starts at 2 px
+    frames = frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=s.meta["params"]["fps"],
+                               dropped=s.meta["dropped_frames"])
+    tracker = MultiDroneTracker(s.rig, TrackerConfig())  # starts from 2 px, knows nothing
+    for f in frames:
+        tracker.step(f)
+    for estimate in tracker.pixel_sigma_px.values():
+        assert 0.85 * sigma < estimate < 1.25 * sigma
