@@ -51,9 +51,9 @@ for the frames that exist (copy k is absent from the last k F/8 frames); clutter
 only. The overlay flight lasts ``--overlay-duration`` (60 s) to keep a full run short.
 
 Seeds run in parallel over ``--jobs`` processes (default 2), the 4-minute flights first. A
-full run takes about 10-15 minutes of wall time on two cores (mostly the tracker), ``--quick``
-about 5-10. Until ``random`` / ``consumer-network`` exist the script says so and runs
-``--scenario`` (default ``maneuver``) and skips the network.
+full run took 8.8 min of wall time on this project's two cores (1054 s of work, two thirds
+of it the tracker's), ``--quick`` about 3.5 min. Until ``random`` / ``consumer-network`` exist
+the script says so and runs ``--scenario`` (default ``maneuver``) and skips the network.
 """
 
 from __future__ import annotations

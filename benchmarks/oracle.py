@@ -53,7 +53,9 @@ the level 1.5x, up to ``adaptive_max_scale`` (10) times calm, and the level deca
 ``pair_window_s``, the calm level applies and nothing raises it (the tracker's rule: one
 view does not observe range, and a raised level would let the range run away). No
 acceleration or turn-rate input is fed into the prediction (the tracker's CV filter has
-those), so on sustained turns the tracker can beat this bound.
+those), so on sustained turns the tracker can beat this bound; nor is the range along a lone
+camera's ray held fixed (the tracker treats it as a consider parameter), so over a long
+one-camera stretch this filter's range drifts further than the tracker's.
 
 Rows are emitted at every frame time at which a drone's filter is live, in the columns of
 ``swarmtrack.pipeline.collect_tracks`` (frame, time_s, track_id, position, velocity,
