@@ -64,6 +64,7 @@ _CONSIDER_AFTER_S = 0.1  # one-view updates hold the range as a consider paramet
 _ONE_VIEW_TURN_TAU_S = 4.0  # a track without stereo updates forgets its turn rate this slowly (s)
 _MULTIVIEW_WINDOW_S = 0.1  # views of one drone this close in time make a stereo hit (s)
 _TWO_POINT_WINDOW_S = 0.25  # births this recent may give a new birth its velocity (``_two_point_velocity``)
+_NOISE_TAU_S = 10.0  # the pixel-noise estimate's memory (s): it follows a camera whose noise changes
 _NOISE_REFRESH_S = 0.25  # data time between refreshes of the pixel-noise estimate
 _DEFAULT_PRIOR_WEIGHT = 20.0  # detections the default start of the pixel-noise estimate counts for
 _DEFAULT_CAMERA_WEIGHT = 10.0  # detections a camera needs before its estimate leaves the rig's pooled one
@@ -92,7 +93,7 @@ class MultiDroneTracker:
         # A value the user gives counts as a firm prior (the data still move it over hundreds
         # of detections); the default start is a weak one, which the first tracks overrule.
         self._noise = PixelNoiseEstimator(
-            V, prior_sigma_px=cfg.initial_pixel_sigma_px,
+            V, prior_sigma_px=cfg.initial_pixel_sigma_px, tau_s=_NOISE_TAU_S,
             prior_weight=_GIVEN_PRIOR_WEIGHT if cfg.pixel_sigma_px is not None else _DEFAULT_PRIOR_WEIGHT,
             camera_weight=_GIVEN_PRIOR_WEIGHT if cfg.pixel_sigma_px is not None else _DEFAULT_CAMERA_WEIGHT,
         ) if cfg.pixel_noise == "auto" else None
@@ -104,6 +105,7 @@ class MultiDroneTracker:
         self._det_shift: dict[int, np.ndarray] = {}  # view -> (n,) per-detection offsets (s), when any
         self._assigned_m2: np.ndarray | None = None  # (N, V) Mahalanobis² of each assigned detection
         self._noise_obs: tuple | None = None  # this frame's (rows, views, innovations, A) for the noise estimate
+        self._noise_buffer: list[tuple] = []  # (views, innovations, A) kept since the last refresh
         # births of the last ``_TWO_POINT_WINDOW_S``: positions (m), covariances (m²), times (s)
         self._recent_births = (np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0))
         self._view_bits = 1 << np.arange(len(self._cameras), dtype=np.int64)
@@ -608,26 +610,31 @@ class MultiDroneTracker:
         return np.diag(np.repeat(self._sigma2[cams], 2)), False
 
     def _refresh_pixel_noise(self, t: float) -> None:
-        """Feed this frame's innovations of confirmed tracks to the pixel-noise estimate
-        (at most every ``_NOISE_REFRESH_S`` of data time: the estimate needs many samples, not
-        every frame's) and put the new per-camera σ² to use in the gates, updates and matcher."""
-        if self._noise is None or self._noise_obs is None:
+        """Keep this frame's innovations of confirmed tracks for the pixel-noise estimate and,
+        every ``_NOISE_REFRESH_S`` of data time, feed what was kept to it and put the new
+        per-camera σ² to use in the gates, updates and matcher."""
+        if self._noise is None:
             return
+        if self._noise_obs is not None:
+            rows, views, y, A = self._noise_obs
+            # Confirmed tracks only (a tentative one may be clutter). Manoeuvring ones stay in:
+            # their larger state part A is in the model, and leaving them out would bias the
+            # estimate low (an estimate below the truth raises the NIS, which raises the level).
+            keep = self._tracks.status[rows] != _TENTATIVE
+            if self._merged_var is not None:
+                keep &= self._merged_var[rows, views] <= 0
+            if _any(keep):
+                self._noise_buffer.append((views[keep], y[keep], A[keep]))
         # (a millisecond of slack: times read back from a file at microsecond precision must
         # refresh on the same frames as the exact ones)
         if self._noise_refresh_s is not None and t - self._noise_refresh_s < _NOISE_REFRESH_S - 1e-3:
             return
-        rows, views, y, A = self._noise_obs
-        tr = self._tracks
-        # Confirmed tracks only (a tentative one may be clutter). Manoeuvring ones stay in: their
-        # larger state part A is in the model, and leaving them out would bias the estimate low
-        # (an estimate below the truth raises the NIS, which raises the manoeuvre level).
-        calm = tr.status[rows] != _TENTATIVE
-        if self._merged_var is not None:
-            calm &= self._merged_var[rows, views] <= 0
-        self._noise.observe(t, views[calm], y[calm], A[calm])
+        if self._noise_buffer:
+            views, y, A = (np.concatenate(parts) for parts in zip(*self._noise_buffer))
+            self._noise_buffer = []
+            self._noise.observe(t, views, y, A)
+            self._set_pixel_variance(self._noise.variance_px2)
         self._noise_refresh_s = t
-        self._set_pixel_variance(self._noise.variance_px2)
 
     def _set_pixel_variance(self, var: np.ndarray) -> None:
         self._sigma2 = np.array(var, np.float64)
