@@ -64,6 +64,7 @@ _CONSIDER_AFTER_S = 0.1  # one-view updates hold the range as a consider paramet
 _ONE_VIEW_TURN_TAU_S = 4.0  # a track without stereo updates forgets its turn rate this slowly (s)
 _MULTIVIEW_WINDOW_S = 0.1  # views of one drone this close in time make a stereo hit (s)
 _TWO_POINT_WINDOW_S = 0.25  # births this recent may give a new birth its velocity (``_two_point_velocity``)
+_RELIN_TOL_PX = 5.0  # the iterated update relinearises a row whose step moves its pixels more than this
 _NOISE_TAU_S = 10.0  # the pixel-noise estimate's memory (s): it follows a camera whose noise changes
 _NOISE_REFRESH_S = 0.25  # data time between refreshes of the pixel-noise estimate
 _DEFAULT_PRIOR_WEIGHT = 20.0  # detections the default start of the pixel-noise estimate counts for
@@ -518,8 +519,12 @@ class MultiDroneTracker:
             self._tracks = self._tracks.with_(x=x, P=P)
             dof = 2 * got_rc.sum(axis=1)
         else:
+            relin_tol = _RELIN_TOL_PX
+            if not isotropic:  # whiten: R is diagonal, so z / σ, h / σ, J / σ have noise I (same posterior, NIS)
+                relin_tol, z, first, measure, R = _whitened(R, z, first, measure, relin_tol)
             x, P, nis = kalman.iterated_update(self._tracks.x, self._tracks.P, z, measure, R, valid=valid, first=first,
-                                               iterations=self.config.iekf_iterations, isotropic_noise=isotropic)
+                                               iterations=self.config.iekf_iterations, isotropic_noise=True,
+                                               relin_tol=relin_tol)
             if not every:
                 nis[masks == 0] = np.nan  # (their identity update's NIS is 0 over no entries)
             self._tracks = self._tracks.with_(x=x, P=P)
@@ -1727,6 +1732,26 @@ def _turning_mean(x: np.ndarray, turn_rate_radps: float, dt_s: float) -> np.ndar
     out[1] = x[1] + ((1.0 - c) * vx + s * vy) / w
     out[3], out[4] = c * vx - s * vy, s * vx + c * vy
     return out
+
+
+def _whitened(R: np.ndarray, z: np.ndarray, first, measure, relin_tol_px: float):
+    """The update's measurement scaled to unit noise: ``R`` diagonal ((m, m) or (N, m, m)) becomes
+    ``I``, each entry of ``z``, ``h`` and ``J`` is divided by its noise std. The posterior and the
+    NIS are unchanged; the relinearisation tolerance (px) is taken at the noisiest entry."""
+    sd = np.sqrt(np.diagonal(R, axis1=-2, axis2=-1))  # (m,) or (N, m)
+    w = 1.0 / sd
+    h0, J0 = first
+    if w.ndim == 1:
+        def scaled(positions, rows):
+            h, J = measure(positions, rows)
+            return h * w, J * w[:, None]
+        first_w = (h0 * w, J0 * w[:, None])
+    else:
+        def scaled(positions, rows):
+            h, J = measure(positions, rows)
+            return h * w[rows], J * w[rows][..., None]
+        first_w = (h0 * w, J0 * w[..., None])
+    return relin_tol_px * float(w.min()), z * w, first_w, scaled, _pixel_noise(R.shape[-1], 1.0)
 
 
 def _stacked_point_projection(cameras):
