@@ -60,6 +60,7 @@ _RESTORE_STALE_RANGE_S = 1e9  # ... or whose range has been dead-reckoned (one v
 _RESTORE_MAX_GAP_SECS = 0.2  # a lost view's candidate must repeat within this time (tracker._restore_stereo)
 _XYZXYZ = np.array([0, 1, 2, 0, 1, 2])  # an acceleration's axis for each state entry
 _SWAP_YOUNG_FRAMES = 15  # tracks this young are probed for a crossed partner (tracker.swap)
+_UNSEEN_TURN_RATE_RADPS = 0.3  # a drone one camera follows may be turning this fast along its ray
 _CONSIDER_AFTER_S = 0.1  # one-view updates hold the range as a consider parameter after this long (s)
 _ONE_VIEW_TURN_TAU_S = 4.0  # a track without stereo updates forgets its turn rate this slowly (s)
 _MULTIVIEW_WINDOW_S = 0.1  # views of one drone this close in time make a stereo hit (s)
@@ -290,7 +291,11 @@ class MultiDroneTracker:
         # view was lost) on top of its level, capped at the one-view level: a hovering drone's
         # range stays tight, a manoeuvring one's opens up
         a2 = np.square(tr.accel_mps2[rows]).sum(axis=1)
-        extra = np.minimum(np.maximum(self.config.one_view_accel_mps2**2 - self._level_variance(tr)[rows], 0.0), 4.0 * a2)
+        # ... and a moving drone may turn unseen: |v| times a modest turn rate (its running
+        # acceleration estimate fades while no second camera feeds it)
+        v2 = np.square(tr.x[rows, 3:]).sum(axis=1) * _UNSEEN_TURN_RATE_RADPS**2
+        extra = np.minimum(np.maximum(self.config.one_view_accel_mps2**2 - self._level_variance(tr)[rows], 0.0),
+                           np.maximum(4.0 * a2, v2))
         if not _any(extra > 0):
             return
         los = tr.x[rows, :3] - self._camera_centres[self._view_of_bit(views[rows])]
@@ -1213,7 +1218,11 @@ class MultiDroneTracker:
             centre = self._camera_centres[v]
             along = np.linalg.norm(tr.x[rows, :3] - centre, axis=1) - np.linalg.norm(tr.x[c, :3] - centre)
             reach = 0.5 * _MANOEUVRE_MPS2 * span[c] ** 2 + 3.0 * math.sqrt(float(np.trace(tr.P[c, :3, :3])))
-            ok = (d2 < self._gate2) & (np.abs(along) <= reach)
+            # a new track without a view in the old track's camera cannot be another drone that
+            # camera sees on the same ray (it would hold its own detection there): the stale
+            # range may then be off by any amount
+            elsewhere = (tr.last_views[rows] & (1 << v)) == 0
+            ok = (d2 < self._gate2) & ((np.abs(along) <= reach) | elsewhere)
             for k in _indices(ok).tolist():
                 ri.append(k)
                 ci.append(c)
