@@ -56,7 +56,6 @@ _RESTORE_MANOEUVRE = 0.5  # ... and only while its manoeuvre level is above this
 _GHOST_HEIR_MAX_DIST_M = 3.0  # a removed ghost's heir lies within this of it (m): a pairing undone soon
 _HEIR_RATIO = 0.5  # a removed ghost's heir must be this much nearer than any other new pair it links to
 _RESTORE_MAX_ONE_VIEW_S = 1.0  # ... within this long of losing the view
-_RESTORE_STALE_RANGE_S = 1e9  # ... or whose range has been dead-reckoned (one view) for longer than this
 _RESTORE_MAX_GAP_SECS = 0.2  # a lost view's candidate must repeat within this time (tracker._restore_stereo)
 _XYZXYZ = np.array([0, 1, 2, 0, 1, 2])  # an acceleration's axis for each state entry
 _SWAP_YOUNG_FRAMES = 15  # tracks this young are probed for a crossed partner (tracker.swap)
@@ -851,12 +850,11 @@ class MultiDroneTracker:
         """
         tr = self._tracks
         seen, self._restore_seen = self._restore_seen, {}
-        # the rarest condition first: most frames end here
-        # A raised manoeuvre level says the range may have drifted; so does a long one-view
-        # stretch (dead reckoning along the ray, whatever the level).
+        # the rarest condition first: most frames end here. A raised manoeuvre level says the
+        # range may have drifted; soon after the loss only (a long one-view stretch's stale range
+        # is ``_take_over_one_view``'s case)
         span = tr.single_streak * self._dt
-        lone = (((tr.q_scale > _RESTORE_MANOEUVRE * self.config.adaptive_max_scale) & (span <= _RESTORE_MAX_ONE_VIEW_S))
-                | (span > _RESTORE_STALE_RANGE_S)) \
+        lone = (tr.q_scale > _RESTORE_MANOEUVRE * self.config.adaptive_max_scale) & (span <= _RESTORE_MAX_ONE_VIEW_S) \
             & (tr.single_streak >= _RESTORE_STREAK_FRAMES)
         if not _any(lone):
             return
@@ -898,7 +896,10 @@ class MultiDroneTracker:
                     self._restore_seen[track_id] = (t, X[k], cov[k])
                     if before is None or not self._same_point(before, (t, X[k], cov[k])):
                         continue
-                    if not self._point_fits_after_manoeuvre(r, X[k], cov[k]):
+                    # an unmodelled 2 g held over the one-view streak: where a drone that
+                    # manoeuvred out of its gate may be
+                    span = float(tr.single_streak[r]) * self._dt
+                    if not self._point_fits(r, X[k], cov[k], slack_m=0.5 * _MANOEUVRE_MPS2 * span * span):
                         continue  # repeats, but where the drone cannot have gone: another object
                     base[r, other] = dets[k]
                     lone[r] = False
@@ -922,19 +923,13 @@ class MultiDroneTracker:
         reach = self.config.max_speed_mps * (t1 - t0) + 3.0 * np.sqrt(np.trace(C0) + np.trace(C1))
         return float(np.linalg.norm(X1 - X0)) <= reach
 
-    def _point_fits_after_manoeuvre(self, row: int, position: np.ndarray, covariance: np.ndarray) -> bool:
-        """Whether a triangulated point lies in track ``row``'s 3D gate widened by an unmodelled
-        2 g held over its one-view streak: where a drone that manoeuvred out of its gate may be."""
-        span = float(self._tracks.single_streak[row]) * self._dt
-        slack = 0.5 * _MANOEUVRE_MPS2 * span * span
-        diff = self._tracks.x[row, :3] - position
-        S = self._tracks.P[row, :3, :3] + covariance + np.eye(3) * slack * slack
-        return float(diff @ np.linalg.solve(S, diff)) < self._gate3
-
-    def _point_fits(self, row: int, position: np.ndarray, covariance: np.ndarray) -> bool:
-        """Whether a triangulated point lies inside the 3D gate of track ``row``'s prediction."""
+    def _point_fits(self, row: int, position: np.ndarray, covariance: np.ndarray, *, slack_m: float = 0.0) -> bool:
+        """Whether a triangulated point lies inside the 3D gate of track ``row``'s prediction,
+        widened isotropically by ``slack_m`` (std, m) for motion the model did not expect."""
         diff = self._tracks.x[row, :3] - position
         S = self._tracks.P[row, :3, :3] + covariance
+        if slack_m > 0:
+            S = S + np.eye(3) * slack_m * slack_m
         return float(diff @ np.linalg.solve(S, diff)) < self._gate3
 
     def _apply_merge(self, merge: "_SplitMerge", masks: np.ndarray, frame: int, t: float, events) -> np.ndarray:
