@@ -4,6 +4,8 @@ Prints every figure of the issue's table next to its target. Run:
 
     python benchmarks/bench_core.py            # everything (a few minutes)
     python benchmarks/bench_core.py --quick    # accuracy cases only, one seed
+    python benchmarks/bench_core.py --json benchmarks/results/core.json   # also every figure as JSON
+                                                                          # (benchmarks/figures.py reads it)
 
 All runs are seeded and the tracker runs at default settings, ``TrackerConfig()``: nothing
 is taken from the scenario (not its pixel noise), because a figure counts only at default
@@ -35,6 +37,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.figures_provenance import provenance  # noqa: E402
 from geometry.triangulation import triangulate  # noqa: E402
 from scenarios.catalog import build_scenario  # noqa: E402
 from scenarios.metrics import evaluate, range_error_in_band  # noqa: E402
@@ -55,6 +58,8 @@ LIGHTSHOW_CONFIG = TrackerConfig(accel_std_mps2=10.0, adaptive_max_scale=1.0, mi
 # spells, so those get more runs (the light show's runs take seconds each).
 SPEED_REPEATS = {10: 10, 100: 10, 1000: 5}
 LIGHTSHOW_FLAGS = ["--accel-std", "10", "--adaptive-max", "1", "--min-range", "70", "--max-range", "170"]
+# Every figure the sections measure, at full precision, by section (written by --json).
+FIGURES: dict = {}
 
 
 def run(name: str, seed: int, *, config: TrackerConfig | None = None, **overrides):
@@ -125,6 +130,10 @@ def bench_range(seeds: list[int]) -> None:
             raws.append(np.mean(raw[inside]))
             crbs.append(np.mean(crb_mean_abs_pct(tr[inside], *_stereo_geometry(s), sigma)))
             evs.append(ev)
+        FIGURES.setdefault("range", []).append({
+            "scenario": "seed-airsim", "band_m": list(band), "pixel_sigma_px": sigma, "target_pct": target,
+            "seeds": list(seeds), "range_error_pct": [float(e) for e in errs], "mean_range_error_pct": float(np.mean(errs)),
+            "raw_triangulation_pct": float(np.mean(raws)), "cramer_rao_pct": float(np.mean(crbs))})
         row(f"drones {band[0]:g}-{band[1]:g} m, sigma {sigma:g} px, mean of {len(seeds)} seed(s)",
             f"{np.mean(errs):.2f} %", f"<= {target:g} %", np.mean(errs) <= target)
         per_seed = f"per seed {' / '.join(f'{e:.2f}' for e in errs)} %; " if len(seeds) > 1 else ""
@@ -159,6 +168,10 @@ def bench_fifty(seeds: list[int]) -> None:
           " 1 clutter/image; default settings")
     for seed in seeds:
         _, _, ev, _ = run("swarm-50", seed, pixel_sigma_px=0.5)
+        FIGURES.setdefault("fifty", []).append({
+            "scenario": "swarm-50", "pixel_sigma_px": 0.5, "seed": seed, "mota": ev.mota, "idf1": ev.idf1,
+            "id_switches": int(ev.num_switches), "position_rmse_m": ev.position_rmse_m,
+            "mean_nees_confirmed": ev.mean_nees_confirmed})
         for label, value, target, ok in [
                 ("MOTA", ev.mota, ">= 0.99", ev.mota >= 0.99), ("IDF1", ev.idf1, ">= 0.98", ev.idf1 >= 0.98),
                 ("ID switches", ev.num_switches, "<= 2", ev.num_switches <= 2),
@@ -181,7 +194,12 @@ def bench_identity(seeds: list[int]) -> None:
     ]:
         for seed in seeds:
             config = LIGHTSHOW_CONFIG if name == "lightshow-1000" else None
-            _, _, ev, _ = run(name, seed, config=config, **kw)
+            sc, _, ev, _ = run(name, seed, config=config, **kw)
+            FIGURES.setdefault("identity", []).append({
+                "scenario": name, "seed": seed, "config": "LIGHTSHOW_CONFIG" if config is not None else "default",
+                "pixel_sigma_px": sc.meta["params"].get("pixel_sigma_px"),
+                "mota": ev.mota, "idf1": ev.idf1, "id_switches": int(ev.num_switches),
+                "position_rmse_m": ev.position_rmse_m, "mean_nees_confirmed": ev.mean_nees_confirmed})
             note = " [non-default]" if config is not None else ""  # LIGHTSHOW_CONFIG
             for label, value, target, ok in checks(ev):
                 shown = f"{value:.4f}" if isinstance(value, float) else str(value)
@@ -200,6 +218,9 @@ def bench_occlusion(seeds: list[int]) -> None:
         gap_frames = np.unique(s.truth.frame[(s.truth.time_s >= t0) & (s.truth.time_s < t1)])
         covered = np.unique(p.frame[gap]).size / max(gap_frames.size, 1)
         err = p.distance_m[gap].max() if gap.any() else float("nan")
+        FIGURES.setdefault("occlusion", []).append({
+            "scenario": "occlusion", "seed": seed, "drone_id": int(drone), "gap_s": [float(t0), float(t1)],
+            "track_ids": [int(i) for i in ids], "gap_covered": float(covered), "max_gap_error_m": float(err)})
         row(f"occlusion seed {seed}: occluded drone's track ids (gap covered {covered:.0%})", str(ids.tolist()),
             "one id", ids.size == 1 and covered > 0.99)
         row(f"occlusion seed {seed}: max position error in the gap, m", f"{err:.3f}", "<= 1", err <= 1.0)
@@ -226,6 +247,10 @@ def bench_speed() -> None:
                     tracker.step(f)
                 best = min(best, time.perf_counter() - t0)
             fps = len(frames) / best
+            FIGURES.setdefault("speed", []).append({
+                "drones": n, "scenario": name, "motion": motion, "frames": len(frames), "repeats": SPEED_REPEATS[n],
+                "best_s": best, "frames_per_s": fps, "target_frames_per_s": target,
+                "config": "show range band" if name == "lightshow-1000" else "default"})
             note = " [non-default: show range band]" if name == "lightshow-1000" else ""
             row(f"{n} drones ({name}, 10 s at 30 fps), motion {motion}{note}", f"{fps:.0f} frames/s", f">= {target}",
                 fps >= target if motion == "cv" else None)
@@ -242,6 +267,8 @@ def bench_cli() -> None:
                         "--detections", f"{tmp}/detections.csv", "--out", f"{tmp}/tracks.csv", *LIGHTSHOW_FLAGS],
                        check=True, capture_output=True, cwd=ROOT)
         wall = time.perf_counter() - t0
+    FIGURES["cli"] = {"scenario": "lightshow-1000", "seed": 1, "flags": LIGHTSHOW_FLAGS, "wall_s": wall,
+                      "target_s": 10.0}
     row("wall time", f"{wall:.2f} s", "<= 10 s", wall <= 10.0)
 
 
@@ -269,6 +296,8 @@ def bench_memory(minutes: float) -> None:
         if k % int(60 * fps) == 0:
             samples.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
     growth = samples[-1] - samples[1] if len(samples) > 2 else 0.0
+    FIGURES["memory"] = {"minutes": minutes, "fps": fps, "drones": n, "peak_rss_mb_per_minute": samples,
+                         "growth_after_minute_1_mb": growth, "flat_below_mb": 5.0}
     row(f"peak RSS after minute 1 -> minute {minutes:g}", f"{samples[1]:.1f} -> {samples[-1]:.1f} MB",
         "flat (< 5 MB growth)", growth < 5.0)
 
@@ -279,7 +308,9 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--memory-minutes", type=float, default=60.0, help="length of the memory run (default 60)")
     ap.add_argument("--only", choices=("range", "fifty", "identity", "speed", "cli", "memory"), help="run one section")
+    ap.add_argument("--json", type=Path, help="also write every figure here (read by benchmarks/figures.py)")
     args = ap.parse_args()
+    started = provenance()
     try:
         os.sched_setaffinity(0, {0})
     except (AttributeError, OSError):
@@ -290,14 +321,19 @@ def main() -> None:
                 "cli": bench_cli, "memory": lambda: bench_memory(args.memory_minutes)}
     if args.only:
         sections[args.only]()
-        return
-    bench_range(seeds)
-    bench_fifty(seeds)
-    bench_identity(seeds)
-    if not args.quick:
-        bench_speed()
-        bench_cli()
-        bench_memory(args.memory_minutes)
+    else:
+        bench_range(seeds)
+        bench_fifty(seeds)
+        bench_identity(seeds)
+        if not args.quick:
+            bench_speed()
+            bench_cli()
+            bench_memory(args.memory_minutes)
+    if args.json is not None:
+        from swarmtrack.io import write_json_atomic
+
+        write_json_atomic(args.json, {"benchmark": "bench_core", "quick": bool(args.quick), "only": args.only,
+                                      "seeds": seeds, "provenance": started, **FIGURES})
 
 
 if __name__ == "__main__":

@@ -79,6 +79,7 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.figures_provenance import provenance  # noqa: E402
 from benchmarks.oracle import scenario_frame_times, scenario_oracle  # noqa: E402
 from geometry.errors import InputError  # noqa: E402
 from scenarios.catalog import SCENARIOS, build_scenario  # noqa: E402
@@ -515,7 +516,7 @@ def main() -> None:
     ap.add_argument("--heldout", action="store_true", help="held-out seeds only (1000-1049)")
     ap.add_argument("--seeds", help="these seeds of the random scenario instead, e.g. 3-7 or 0,5,1000-1004")
     ap.add_argument("--quick", action="store_true", help="10 + 10 seeds (0-9, 1000-1009); network seeds 0 and 100")
-    ap.add_argument("--json", help="write every per-seed row and the summaries here")
+    ap.add_argument("--json", help="write every per-seed row and the summaries here (benchmarks/figures.py reads it)")
     ap.add_argument("--verbose", action="store_true", help="print per-seed rows")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--scenario", help=f"scenario of the seed sets (default {RANDOM!r}; 'maneuver' until it exists)")
@@ -533,6 +534,7 @@ def main() -> None:
                     help="random: widen the radius to this share of the seed's far range (at least --match-m)")
     args = ap.parse_args()
     t_start = time.perf_counter()
+    started = provenance()
     scoring = Scoring(args.min_views, args.match_m, args.match_frac)
     name = args.scenario or (RANDOM if RANDOM in SCENARIOS else "maneuver")
     if name not in SCENARIOS:
@@ -563,7 +565,8 @@ def main() -> None:
     for seeds in sets.values():
         jobs += [("random", name, s, scoring) for s in seeds]
     results, errors = run_jobs(jobs, args.jobs)
-    report: dict[str, Any] = {"git": git_state(), "scenario": name, "tracker_config": "TrackerConfig() (defaults)",
+    report: dict[str, Any] = {"benchmark": "bench_random", "quick": bool(args.quick), "provenance": started,
+                              "jobs": args.jobs, "git": git_state(), "scenario": name, "tracker_config": "TrackerConfig() (defaults)",
                               "scoring": asdict(scoring),
                               "sets": {}, "network": {}}
     for label, seeds in sets.items():
