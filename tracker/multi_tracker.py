@@ -159,6 +159,10 @@ class MultiDroneTracker:
             nis = np.concatenate([nis[alive][keep_rows], filled(n_new, np.nan)])
             nis_dof = np.concatenate([nis_dof[alive][keep_rows], np.zeros(n_new, np.int64)])
             masks = np.concatenate([masks[alive][keep_rows], np.zeros(n_new, np.int64)])
+            prior_x = np.concatenate([prior.x[alive][keep_rows], filled((n_new, 6), np.nan)])
+            prior_P = np.concatenate([prior.P[alive][keep_rows], filled((n_new, 6, 6), np.nan)])
+        else:
+            prior_x, prior_P = prior.x.copy(), prior.P.copy()  # (the rows the update started from)
         measurements = (
             self._measurements(views, assigned, candidates) if self._report_measurements else np.zeros((0, 3))
         )
@@ -188,6 +192,8 @@ class MultiDroneTracker:
             accel_level_mps2=self._predictor.forecast_levels(tr) if self._ctx.adaptive else None,
             restarted=restarted,
             accel_input_mps2=tr.accel_in_mps2.copy() if self._ctx.accel_input else None,
+            predicted_states=readonly(prior_x),
+            predicted_covariances=readonly(prior_P),
         )
 
     def _advance_time(self, frame: int, t: float) -> None:

@@ -200,6 +200,12 @@ class FrameResult:
     accel_input_mps2 : (M, 3) the acceleration (m/s², world) each track's next prediction
         takes as a known input (its shrunk acceleration and turn estimate), for a smoother
         that follows the filter's own model; None when the tracker feeds no input.
+    predicted_states, predicted_covariances : (M, 6), (M, 6, 6) each track's prior of this
+        frame: the prediction to this frame's time its update started from (``F x + G a`` and
+        ``F P F' + Q`` with every process noise the predictor added, the line-of-sight noise of
+        a one-camera track included); NaN rows for tracks born this frame. With ``states`` and
+        ``covariances`` of the frame before, the moments a Rauch–Tung–Striebel smoother needs to
+        follow the filter's own model exactly. None in results built by hand.
     """
 
     frame: int
@@ -220,6 +226,8 @@ class FrameResult:
     accel_level_mps2: np.ndarray | None = None
     restarted: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     accel_input_mps2: np.ndarray | None = None
+    predicted_states: np.ndarray | None = None
+    predicted_covariances: np.ndarray | None = None
 
     def reported(self) -> np.ndarray:
         """Boolean mask of the tracks that go into tracks.csv (confirmed or coasting)."""
