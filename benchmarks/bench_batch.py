@@ -43,6 +43,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.figures_provenance import provenance  # noqa: E402
 from swarmtrack.io import write_json_atomic  # noqa: E402
 from swarmtrack.io.table import FMT_COV, FMT_METRE, FMT_TIME, format_rows  # noqa: E402
 
@@ -216,8 +217,9 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=5, help="runs of each query")
     p.add_argument("--speedup-flights", type=int, help="time serial against the workers on this many flights")
     p.add_argument("--copies", type=int, default=1, help="size/query archive: each timed flight this many times")
-    p.add_argument("--json", type=Path)
+    p.add_argument("--json", type=Path, help="also write every figure here (with the run's provenance)")
     args = p.parse_args()
+    started = provenance()
     tag = f"{args.flights}x{args.duration:g}s-{args.drones}d"
     flights_dir = args.data / f"flights-{args.duration:g}s-{args.drones}d"
     folders = make_flights(flights_dir, args.flights, args.duration, args.drones, procs=args.workers)
@@ -272,6 +274,7 @@ def main() -> int:
         print(f"query: {label}: median {q['median_s'] * 1e3:.0f} ms" + (f" ({q['rows']} rows)" if "rows" in q else ""))
     print(f"slowest query median {worst_query * 1e3:.0f} ms (target <= {TARGET_QUERY_S * 1e3:.0f} ms)")
     figures = {
+        "benchmark": "bench_batch", "quick": False, "provenance": started,
         "flights_timed": len(timed), "flights_sized": len(names), "copies": args.copies, "duration_s": args.duration,
         "drones": args.drones, "workers": args.workers, "serial_s": serial_s, "dask_s": dask_s,
         "serial_cpu_s": serial_cpu, "dask_cpu_s": dask_cpu, "speedup": speedup, "identical": same, "load_avg_end": list(load),

@@ -6,6 +6,7 @@ three detection figures (centre-hit AP, false detections per drone-free frame, I
     python benchmarks/bench_detect.py --rendered           # + rendered swarm-50: the three figures, images -> tracks MOTA
     python benchmarks/bench_detect.py --real DIR           # + a real labelled split (YOLO frames per clip, see
                                                            #   training/real_data.py)
+    python benchmarks/bench_detect.py ... --json PATH      # also every figure as JSON (benchmarks/figures.py)
 
 Speed (target <= 50 ms per 1920x1080 frame on 2 CPU cores at the default setting): decode +
 preprocess + inference + NMS of one camera's frame of a rendered 1080p sequence, at the CLI's
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import os
 import statistics
@@ -34,10 +36,13 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from benchmarks.figures_provenance import provenance  # noqa: E402
 from detection.onnx_yolo import OnnxYoloDetector  # noqa: E402
 from detection.render import make_scene, render_frame  # noqa: E402
 
 SHIPPED = ROOT / "models" / "drone_detector.onnx"
+# Every figure measured, at full precision, by section (written by --json).
+FIGURES: dict = {}
 
 
 def synthetic_model(path: Path, imgsz: int, widths=(16, 32, 64, 96, 128)) -> Path:
@@ -118,6 +123,9 @@ def speed(model: Path, label: str, args: argparse.Namespace) -> float:
     for name, value in med.items():
         print(f"  {name:26s} {value:7.1f}  ({value / med['one 640 px pass']:.2f} x the 640 px pass)")
     total = med["default (auto, sequence)"]
+    FIGURES["speed"] = {"model": label, "model_mb": size_mb, "threads": args.threads, "frames": len(jpegs) - 8,
+                        "median_ms": med, "default_ms": total, "target_ms": 50.0,
+                        "load_average_1min": os.getloadavg()[0], "providers": list(plain.providers)}
     print(f"default: {total:.1f} ms per frame -> {'meets' if total <= 50 else 'MISSES'} the 50 ms target on this machine "
           f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     return total
@@ -144,6 +152,7 @@ def letterbox_round_trip() -> float:
         lb = letterbox_params(raw, inp)
         pts = rng.uniform(0, 1, (50, 2)) * raw
         worst = max(worst, float(np.max(np.abs(lb.to_raw(lb.to_input(pts)) - pts))))
+    FIGURES["letterbox"] = {"max_error_px": worst, "size_pairs": 2000, "points": 50, "target_px": 0.01}
     print(f"letterbox round trip: max error {worst:.2e} px over 2000 size pairs x 50 points "
           f"-> {'meets' if worst <= 0.01 else 'MISSES'} the 0.01 px target")
     return worst
@@ -163,7 +172,10 @@ def drone_net_map(model: Path, folder: Path, args: argparse.Namespace) -> float:
     ap = average_precision(dets, truths, 0.5)
     print(f"drone-net test split ({len(test)} images, split seed {args.split_seed}, --imgsz {args.drone_net_imgsz}): "
           f"mAP@0.5 {ap:.3f} -> {'meets' if ap >= 0.90 else 'MISSES'} the 0.90 target")
-    print_scores("drone-net test split", score_detections(dets, truths, threshold=0.25))
+    scores = score_detections(dets, truths, threshold=0.25)
+    FIGURES["drone_net"] = {"images": len(test), "split_seed": args.split_seed, "imgsz": args.drone_net_imgsz,
+                            "map50": ap, "scores": dataclasses.asdict(scores)}
+    print_scores("drone-net test split", scores)
     return ap
 
 
@@ -190,6 +202,10 @@ def lookalikes(model: Path, args: argparse.Namespace) -> float:
             fired[it.kind][1] += 1
         elsewhere += int(np.sum(~hit.any(axis=1)))
     total = sum(v[0] for v in fired.values()) / max(sum(v[1] for v in fired.values()), 1)
+    FIGURES["lookalikes"] = {"frames": args.lookalike_frames, "imgsz": args.rendered_imgsz,
+                             "fired": {k: {"fired": v[0], "shown": v[1]} for k, v in fired.items()},
+                             "fired_share": total, "other_false_alarms": elsewhere,
+                             "false_per_frame": (sum(v[0] for v in fired.values()) + elsewhere) / args.lookalike_frames}
     parts = ", ".join(f"{k} {v[0]}/{v[1]}" for k, v in fired.items())
     print(f"look-alikes on drone-free skies ({args.lookalike_frames} frames, --imgsz {args.rendered_imgsz}): "
           f"fired on {total:.1%} ({parts}); {elsewhere} other false alarms; false detections per drone-free frame "
@@ -250,7 +266,8 @@ def rendered(model: Path, args: argparse.Namespace) -> dict:
         counts.add(boxes, truth.boxes[rows], counted_all[rows])
         per_frame.append(Detections2D(boxes, np.asarray(det_scores.get((f, cam), []), float), np.zeros(len(boxes), np.int64)))
         labels.append(truth.boxes[rows & (truth.visible >= 0.5)])
-    print_scores("rendered swarm-50 (labels: drones >= 50 % visible)", score_detections(per_frame, labels, threshold=0.25))
+    rendered_scores = score_detections(per_frame, labels, threshold=0.25)
+    print_scores("rendered swarm-50 (labels: drones >= 50 % visible)", rendered_scores)
     print(f"rendered swarm-50 boxes (drones >= 10 px and >= 50 % visible; IoU >= 0.3): recall {counts.recall:.3f}, "
           f"precision {counts.precision:.3f} ({counts.tp} hits, {counts.fp} false alarms, {counts.fn} misses) -> "
           f"{'meets' if counts.recall >= 0.95 and counts.precision >= 0.95 else 'MISSES'} the 0.95 / 0.95 target")
@@ -265,6 +282,13 @@ def rendered(model: Path, args: argparse.Namespace) -> dict:
           f"MOTA {summary['mota']:.3f}, "
           f"IDF1 {summary['idf1']:.3f}, ID switches {summary['num_switches']}, position RMSE "
           f"{summary['position_rmse_m']:.3f} m -> {'meets' if summary['mota'] >= 0.95 else 'MISSES'} the MOTA 0.95 target")
+    FIGURES["rendered"] = {
+        "scenario": "swarm-50", "seed": args.seed, "duration_s": args.duration, "trees": args.trees,
+        "imgsz": args.rendered_imgsz, "motion_cue": not args.no_motion, "images": n_images,
+        "boxes": {"recall": counts.recall, "precision": counts.precision, "tp": counts.tp, "fp": counts.fp,
+                  "fn": counts.fn, "min_side_px": 10, "min_visible": 0.5, "iou": 0.3},
+        "scores": dataclasses.asdict(rendered_scores), "tracker_pixel_sigma_px": 1.5,
+        "tracks": {k: summary[k] for k in ("mota", "idf1", "num_switches", "position_rmse_m") if k in summary}}
     return {"recall": counts.recall, "precision": counts.precision, "mota": summary["mota"]}
 
 
@@ -289,7 +313,9 @@ def main() -> int:
                         "in both views; auto draws them in some views and hides low drones)")
     p.add_argument("--lookalike-frames", type=int, default=30, help="drone-free frames with 8 look-alikes each")
     p.add_argument("--work", default="/tmp/swarmtrack-bench-detect", help="folder for rendered flights (reused)")
+    p.add_argument("--json", type=Path, help="also write every figure here (read by benchmarks/figures.py)")
     args = p.parse_args()
+    started = provenance()
     tmp = tempfile.TemporaryDirectory()
     if args.model:
         model, label = args.model, f"given model {args.model}"
@@ -307,6 +333,10 @@ def main() -> int:
     if args.rendered:
         lookalikes(model, args)
         rendered(model, args)
+    if args.json is not None:
+        from swarmtrack.io import write_json_atomic
+
+        write_json_atomic(args.json, {"benchmark": "bench_detect", "quick": False, "provenance": started, **FIGURES})
     return 0
 
 
@@ -331,7 +361,9 @@ def real_clips(model: Path, args: argparse.Namespace) -> None:
                 image, boxes = load_frame(frame)
                 dets.append(det.detect([image])[0])
                 truths.append(boxes)
-        print_scores(f"real test split, {len(clips)} clips, {name}", score_detections(dets, truths, threshold=0.25))
+        scores = score_detections(dets, truths, threshold=0.25)
+        FIGURES.setdefault("real", []).append({"clips": len(clips), "detector": name, "scores": dataclasses.asdict(scores)})
+        print_scores(f"real test split, {len(clips)} clips, {name}", scores)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.figures_provenance import provenance
 from geometry.builders import look_at_camera
 from geometry.rig import Rig
 from swarmtrack.rerun import RerunSink
@@ -202,7 +203,13 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="smaller runs (smoke test)")
     parser.add_argument("--json", type=Path, help="also write every figure here (read by benchmarks/figures.py)")
     args = parser.parse_args()
-    figures: dict = {"benchmark": "bench_rerun", "quick": bool(args.quick), "file": [], "live": []}
+    figures: dict = {
+        "benchmark": "bench_rerun",
+        "quick": bool(args.quick),
+        "provenance": provenance(),
+        "file": [],
+        "live": [],
+    }
     fps = 30.0
     rig = demo_rig(fps=fps)
     scale = 0.1 if args.quick else 1.0

@@ -45,6 +45,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.figures_provenance import provenance  # noqa: E402
 from scenarios.catalog import build_scenario  # noqa: E402
 from swarmtrack.cuas import threat  # noqa: E402
 from swarmtrack.cuas.asterix import Cat062Encoder, DataSource  # noqa: E402
@@ -243,6 +244,7 @@ def main() -> None:
     out: dict = {
         "benchmark": "bench_stream",
         "quick": bool(args.quick),
+        "provenance": provenance(),
         "gc": "frozen after loading (diagnostic)" if args.gc_freeze else "as the product runs it",
         "clock": args.clock,
         "runs": [],

@@ -9,18 +9,23 @@ its frames re-assigned to the nearest tick of the common frame clock, so the tru
 Prints per flight the largest offset error (ms) and the time reading the file and estimating
 took (wall clock and CPU: the machine may be shared); then the
 dev and held-out seed groups separately. Run: ``python benchmarks/bench_sync.py``
-(``--dev 1,2,3 --held-out 11,12,13,14,15 --duration 240``).
+(``--dev 1,2,3 --held-out 11,12,13,14,15 --duration 240``; ``--json PATH``: every figure, with the
+run's provenance, for ``benchmarks/figures.py``).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.figures_provenance import provenance
 from geometry.rig import save_rig
 from scenarios.random_suite import build_consumer_network
 from swarmtrack.calibration.clock_sync import SyncConfig, estimate_clock_offsets
@@ -89,14 +94,37 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=240.0)
     ap.add_argument("--rate", action="store_true", help="also estimate clock rates")
     ap.add_argument("--drift-ppm", type=float, default=0.0, help="clock rates drawn in +-this (ppm)")
+    ap.add_argument("--json", type=Path, help="also write every figure here (read by benchmarks/figures.py)")
     args = ap.parse_args()
+    out: dict = {
+        "benchmark": "bench_sync",
+        "quick": False,
+        "provenance": provenance(),
+        "duration_s": args.duration,
+        "max_offset_s": 0.2,
+        "rate": bool(args.rate),
+        "drift_ppm": args.drift_ppm,
+        "target_ms": 2.0,
+        "groups": {},
+    }
     config = SyncConfig(estimate_rate=args.rate)
     for group, seeds in (("dev", args.dev), ("held-out", args.held_out)):
         worst, secs = [], []
+        flights = out["groups"].setdefault(group, [])
         for seed in [int(s) for s in seeds.split(",") if s]:
             err, seconds, cpu_s, per_cam, rate_err = run_one(seed, args.duration, config, args.drift_ppm)
             worst.append(err)
             secs.append(seconds)
+            flights.append(
+                {
+                    "seed": seed,
+                    "max_abs_error_ms": err,
+                    "errors_ms": per_cam,
+                    "rate_errors_ppm": rate_err if args.rate else None,
+                    "wall_s": seconds,
+                    "cpu_s": cpu_s,
+                }
+            )
             cams = " ".join(f"{e:+.2f}" for e in per_cam) + " ms"
             if args.rate:
                 cams += "; rate errors " + " ".join(f"{e:+.1f}" for e in rate_err) + " ppm"
@@ -109,6 +137,10 @@ def main() -> None:
                 f"worst {max(worst):.2f} ms, within 2 ms: {sum(w <= 2.0 for w in worst)}/{len(worst)}; "
                 f"time median {np.median(secs):.1f} s, worst {max(secs):.1f} s"
             )
+    if args.json is not None:
+        from swarmtrack.io import write_json_atomic
+
+        write_json_atomic(args.json, out)
 
 
 if __name__ == "__main__":
