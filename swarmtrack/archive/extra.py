@@ -8,7 +8,7 @@ from types import ModuleType
 from geometry.errors import InputError
 
 #: the libraries ``pip install 'swarmtrack[batch]'`` brings
-BATCH_EXTRA = ("dask", "distributed", "pyarrow", "duckdb", "tqdm")
+BATCH_EXTRA = ("dask", "distributed", "pyarrow", "duckdb", "tqdm", "fsspec")
 
 
 def require(module: str, *, feature: str = "swarmtrack batch / archive") -> ModuleType:

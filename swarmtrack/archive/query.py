@@ -5,6 +5,10 @@ key ``flight`` (VARCHAR) as a column. DuckDB reads the Parquet files in place (n
 it prunes partitions on ``flight`` from the folder names and row groups from the column
 statistics, and reads only the columns a query names.
 
+An archive at an object-store URL is read through its fsspec file system: the files of its
+committed flights (those with a summary, see ``store``) as one ``pyarrow.dataset`` per view,
+which DuckDB scans with the same column and filter push-down.
+
 >>> con = connect("archive")  # doctest: +SKIP
 >>> con.sql("SELECT flight, mota FROM flights ORDER BY mota LIMIT 5").fetchall()  # doctest: +SKIP
 """
@@ -16,7 +20,7 @@ from typing import Any
 
 from geometry.errors import InputError
 from swarmtrack.archive.extra import require
-from swarmtrack.archive.layout import open_archive
+from swarmtrack.archive.store import ArchiveStore, open_store
 from swarmtrack.archive.tables import events_schema, summary_schema, tracks_schema
 
 #: view name -> (table file, its schema)
@@ -31,18 +35,21 @@ def connect(root: str | Path, *, threads: int | None = None) -> Any:
     """An in-memory DuckDB connection with the views over the archive at ``root``."""
     duckdb = require("duckdb")
     pa = require("pyarrow")
-    folder = open_archive(root, create=False)
+    store = open_store(root, create=False)
     con = duckdb.connect(":memory:")
     if threads is not None:
         con.execute(f"SET threads = {int(threads)}")
     for view, (table, schema) in VIEWS.items():
-        files = sorted(folder.glob(f"flight=*/{table}.parquet"))
-        if files:
-            pattern = _sql_string(str(folder / "flight=*" / f"{table}.parquet"))
+        files = store.committed_files(table)
+        if files and store.where.local is not None:
+            pattern = _sql_string(str(store.where.local / "flight=*" / f"{table}.parquet"))
             con.execute(
                 f"CREATE VIEW {view} AS SELECT * FROM read_parquet({pattern}, hive_partitioning = true, "
                 "hive_types = {'flight': VARCHAR})"
             )
+        elif files:
+            con.register(f"_dataset_{view}", _dataset(store, [path for _, path in files], schema()))
+            con.execute(f"CREATE VIEW {view} AS SELECT * FROM _dataset_{view}")
         else:  # no flight has this table yet: an empty view with the right columns
             empty = pa.table({f.name: pa.array([], f.type) for f in schema()}).append_column(
                 "flight", pa.array([], pa.string())
@@ -50,6 +57,24 @@ def connect(root: str | Path, *, threads: int | None = None) -> Any:
             con.register(f"_empty_{view}", empty)
             con.execute(f"CREATE VIEW {view} AS SELECT * FROM _empty_{view}")
     return con
+
+
+def _dataset(store: ArchiveStore, paths: list[str], schema: Any) -> Any:
+    """The Parquet files ``paths`` of an archive on an fsspec file system as one Arrow dataset,
+    with the partition key ``flight`` (string) from the ``flight=<id>`` folder names."""
+    pa = require("pyarrow")
+    ds = require("pyarrow.dataset")
+    pafs = require("pyarrow.fs")
+    filesystem = pafs.PyFileSystem(pafs.FSSpecHandler(store.where.fs))
+    partitioning = ds.partitioning(pa.schema([("flight", pa.string())]), flavor="hive")
+    return ds.dataset(
+        paths,
+        schema=schema.append(pa.field("flight", pa.string())),
+        filesystem=filesystem,
+        format="parquet",
+        partitioning=partitioning,
+        partition_base_dir=store.where.path,
+    )
 
 
 def run_query(root: str | Path, sql: str) -> tuple[list[str], list[tuple]]:

@@ -61,6 +61,7 @@ SUMMARY_FIELDS: dict[str, str] = {
     "input_hashes_json": "string",  # input file -> sha256
     "key": "string",  # sha256 of inputs, settings and version: a rerun skips a flight whose key is unchanged
     "wall_s": "float64",  # seconds the flight took on its worker
+    "cpu_s": "float64",  # CPU seconds (user + system) of the worker process during the flight
     "worker": "string",
     "finished_utc": "string",  # ISO 8601
 }

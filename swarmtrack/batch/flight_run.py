@@ -19,16 +19,10 @@ from typing import Any
 import numpy as np
 
 from geometry.errors import InputError
-from swarmtrack.archive import layout
-from swarmtrack.archive.tables import (
-    METRIC_COLUMNS,
-    events_table,
-    read_summary_row,
-    summary_table,
-    tracks_table,
-    write_table,
-)
-from swarmtrack.batch.flights import FlightInputs, FlightSpec, resolve_inputs
+from swarmtrack.archive.store import ArchiveStore
+from swarmtrack.archive.tables import METRIC_COLUMNS, events_table, summary_table, tracks_table, write_table
+from swarmtrack.archive.urls import locate
+from swarmtrack.batch.flights import FlightInputs, FlightSpec, fetched_inputs
 from swarmtrack.batch.job import BatchJob, EvalOptions, flight_key, input_hashes
 
 
@@ -54,27 +48,38 @@ class _EventLog:
 
 
 def process_flight(spec: FlightSpec, job: BatchJob, root: str) -> FlightOutcome:
-    """Run one flight into the archive at ``root``; never raises for a problem of the flight."""
-    start = time.perf_counter()
+    """Run one flight into the archive at ``root`` (a folder or URL); never raises for a problem
+    of the flight. Inputs at URLs are copied to a local temporary folder first."""
+    start, cpu_start = time.perf_counter(), time.process_time()
     base: dict[str, Any] = {"version": job.version, "worker": f"{socket.gethostname()}:{os.getpid()}"}
+    sources: dict[str, str] = {}
     try:
-        inputs = resolve_inputs(spec)
-        hashes = input_hashes(inputs.files(), inputs.images)
-        settings = job.settings(inputs.kind)
-        key = flight_key(hashes, settings, job.version)
-        base.update(kind=inputs.kind, settings_json=settings, input_hashes_json=hashes, key=key)
-        stored = read_summary_row(layout.table_path(root, spec.flight, "summary"))
-        if not job.force and stored is not None and stored.get("status") == "ok" and stored.get("key") == key:
-            return FlightOutcome(spec.flight, "skipped", summary=stored)
-        with layout.staged_partition(root, spec.flight) as staging:
-            row = _track_flight(inputs, job, staging)
-            row.update(base, status="ok", wall_s=time.perf_counter() - start, finished_utc=_now())
-            write_table(summary_table(row), staging / "summary.parquet")  # last: the flight is complete
+        store = ArchiveStore(locate(root))
+        with fetched_inputs(spec) as inputs:
+            sources = inputs.sources
+            hashes = input_hashes(inputs.files(), inputs.images)
+            settings = job.settings(inputs.kind)
+            key = flight_key(hashes, settings, job.version)
+            base.update(kind=inputs.kind, settings_json=settings, input_hashes_json=hashes, key=key)
+            stored = store.read_summary_row(spec.flight)
+            if not job.force and stored is not None and stored.get("status") == "ok" and stored.get("key") == key:
+                return FlightOutcome(spec.flight, "skipped", summary=stored)
+            with store.staged_partition(spec.flight) as staging:
+                row = _track_flight(inputs, job, staging)
+                row.update(base, status="ok", finished_utc=_now(), **_elapsed(start, cpu_start))
+                write_table(summary_table(row), staging / "summary.parquet")  # last: the flight is complete
         return FlightOutcome(spec.flight, "ok", summary=row)
     except Exception as err:
-        message = one_line_error(err)
-        row = dict(base, status="failed", error=message, wall_s=time.perf_counter() - start, finished_utc=_now())
+        message = _named_by_source(one_line_error(err), sources)
+        row = dict(base, status="failed", error=message, finished_utc=_now(), **_elapsed(start, cpu_start))
         return FlightOutcome(spec.flight, "failed", message, record_failure(root, spec.flight, row))
+
+
+def _named_by_source(message: str, sources: Mapping[str, str]) -> str:
+    """``message`` with the local copies of URL inputs named by their URLs."""
+    for local, url in sorted(sources.items(), key=lambda item: -len(item[0])):
+        message = message.replace(local, url)
+    return message
 
 
 def one_line_error(err: BaseException) -> str:
@@ -91,11 +96,16 @@ def record_failure(root: str, flight: str, row: dict[str, Any]) -> dict[str, Any
     A failure to write it is left to the caller's report: the flight is simply absent.
     """
     try:
-        with layout.staged_partition(root, flight) as staging:
+        with ArchiveStore(locate(root)).staged_partition(flight) as staging:
             write_table(summary_table(row), staging / "summary.parquet")
     except Exception:
         pass
     return row
+
+
+def _elapsed(start: float, cpu_start: float) -> dict[str, float]:
+    """Wall and CPU seconds since ``perf_counter() == start`` and ``process_time() == cpu_start``."""
+    return {"wall_s": time.perf_counter() - start, "cpu_s": time.process_time() - cpu_start}
 
 
 def _now() -> str:

@@ -2,9 +2,9 @@
 ``dask.distributed`` cluster, or in this process one after another (``serial``).
 
 Each task runs :func:`swarmtrack.batch.flight_run.process_flight` on its worker, which writes the
-flight's partition into the archive itself (so the archive path must be one every worker can
-write: a local folder for local workers, a shared file system for a cluster); the client only
-gathers the summary rows. A worker that dies takes its flight with it: Dask hands the task to
+flight's partition into the archive itself (so the archive must be one every worker can write:
+a local folder for local workers, a shared file system or an object-store URL for a cluster);
+the client only gathers the summary rows. A worker that dies takes its flight with it: Dask hands the task to
 another worker (up to ``distributed.scheduler.allowed-failures`` times), after which the flight
 is recorded as failed; the flights finished before are already in the archive.
 """
@@ -21,20 +21,24 @@ from pathlib import Path
 from typing import Any
 
 from geometry.errors import InputError
-from swarmtrack.archive import layout
 from swarmtrack.archive.extra import require
+from swarmtrack.archive.store import open_store
 from swarmtrack.batch.flight_run import FlightOutcome, one_line_error, process_flight, record_failure
 from swarmtrack.batch.flights import FlightSpec
 from swarmtrack.batch.job import BatchJob
 
 SERIAL = "serial"
 LOCAL = "local"
+#: Dask settings of the local workers, by environment for measuring (``SWARMTRACK_BATCH_PROFILE=1``
+#: keeps Dask's statistical profiler): the profiler samples every worker's stack 100 times a
+#: second, for a dashboard the local cluster does not serve.
+WORKER_CONFIG = {"distributed.worker.profile.enabled": os.environ.get("SWARMTRACK_BATCH_PROFILE") == "1"}
 
 
 def run_batch(
     specs: Sequence[FlightSpec],
     job: BatchJob,
-    root: str | Path,
+    root: str | Path,  # a folder or an fsspec URL
     *,
     scheduler: str = LOCAL,
     workers: int = 2,
@@ -54,8 +58,9 @@ def run_batch(
     progress : one bar over flights on stderr.
     on_outcome : called with each outcome as it arrives (in completion order).
     """
-    folder = str(layout.open_archive(root, create=True).resolve())
-    layout.clear_staging(folder)
+    store = open_store(root, create=True)
+    store.clear_staging()
+    folder = store.root
     bar = _progress_bar(len(specs), progress)
     outcomes: dict[str, FlightOutcome] = {}
 
@@ -109,18 +114,20 @@ def _client(client: Any, scheduler: str, workers: int, connect_timeout_s: float)
         yield client
         return
     distributed = require("distributed")
+    dask = require("dask")
     if scheduler == LOCAL:
         if workers < 1:
             raise InputError(f"--workers must be >= 1, got {workers}")
-        cluster = distributed.LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,  # the tracker is single-threaded Python: one flight per process
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.CRITICAL,  # a lost worker is reported per flight, not as a log traceback
-        )
-        with cluster, distributed.Client(cluster) as local:
-            yield local
+        with dask.config.set(WORKER_CONFIG):
+            cluster = distributed.LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,  # the tracker is single-threaded Python: one flight per process
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.CRITICAL,  # a lost worker is reported per flight, not as a log traceback
+            )
+            with cluster, distributed.Client(cluster) as local:
+                yield local
         return
     with connect(scheduler, connect_timeout_s) as remote:
         yield remote

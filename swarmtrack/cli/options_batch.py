@@ -25,12 +25,13 @@ def _add_batch(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument(
         "flights",
         nargs="+",
-        type=Path,
+        type=str,
         metavar="FLIGHT",
         help="a flight folder (rig.json + detections.csv [+ truth.csv], or rig.json + video/ or images/), "
-        "a folder of such folders, or a manifest CSV (flight, folder | rig, detections[, truth])",
+        "a folder of such folders, or a manifest CSV (flight, folder | rig, detections[, truth]); "
+        "local paths or fsspec URLs (s3://, gs://, abfs://, file://)",
     )
-    p.add_argument("--out", type=Path, required=True, metavar="ARCHIVE", help="archive folder (created)")
+    p.add_argument("--out", type=str, required=True, metavar="ARCHIVE", help="archive folder or fsspec URL (created)")
     g = p.add_argument_group("where it runs")
     g.add_argument("--workers", type=int, help="local worker processes (default: one per CPU)")
     g.add_argument("--serial", action="store_true", help="run the flights one after another in this process")
@@ -68,7 +69,7 @@ def _add_archive(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
         description="Run one SQL statement (DuckDB) over the archive's views: tracks, events, flights "
         "(one summary row per flight); each has the column flight.",
     )
-    q.add_argument("archive", type=Path, help="archive folder")
+    q.add_argument("archive", type=str, help="archive folder or fsspec URL")
     q.add_argument("sql", help='e.g. "SELECT flight, mota FROM flights ORDER BY mota LIMIT 10"')
     q.add_argument("--format", choices=("table", "csv", "json"), default="table", help="output (default table)")
     r = inner.add_parser(
@@ -76,6 +77,6 @@ def _add_archive(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
         help="fleet view: metrics across flights, worst first, plots, index.html",
         description="Write the fleet view of an archive: fleet.csv, fleet.json, plots and index.html.",
     )
-    r.add_argument("archive", type=Path, help="archive folder")
+    r.add_argument("archive", type=str, help="archive folder or fsspec URL")
     r.add_argument("--out", type=Path, required=True, help="report folder (created)")
     p.set_defaults(command="archive")
