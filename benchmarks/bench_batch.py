@@ -36,6 +36,7 @@ import shutil
 import statistics
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -87,18 +88,62 @@ def make_flights(data: Path, n: int, duration_s: float, drones: int, procs: int)
     return folders
 
 
-def _batch(flights: Path, archive: Path, *extra: str) -> tuple[float, float]:
-    """Wall seconds and CPU seconds (user + system, the run and every worker it started)."""
+class LoadSampler:
+    """The 1-minute load average every ``every_s`` seconds while a run goes on (other sessions'
+    processes share the cores: this says how many)."""
+
+    def __init__(self, every_s: float = 5.0) -> None:
+        self.samples: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(every_s,), daemon=True)
+
+    def _run(self, every_s: float) -> None:
+        while not self._stop.is_set():
+            self.samples.append(os.getloadavg()[0])
+            self._stop.wait(every_s)
+
+    def __enter__(self) -> LoadSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def figures(self) -> dict[str, float]:
+        return {"mean": statistics.fmean(self.samples), "min": min(self.samples), "max": max(self.samples)}
+
+
+def _batch(flights: Path, archive: Path, *extra: str, env: dict | None = None) -> dict:
+    """Wall seconds, CPU seconds (user + system, the run and every worker it started) and the
+    load average during the run."""
     cmd = [sys.executable, "-m", "swarmtrack.cli", "batch", str(flights), "--out", str(archive), "--progress", "off"]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    done = subprocess.run([*cmd, *extra], capture_output=True, text=True, cwd=ROOT, env=ENV)
+    with LoadSampler() as load:
+        done = subprocess.run([*cmd, *extra], capture_output=True, text=True, cwd=ROOT, env=env or ENV)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode != 0:
         sys.exit(f"batch failed ({done.returncode}): {done.stderr.strip() or done.stdout.strip()}")
     print("  " + done.stdout.strip())
-    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"wall_s": wall, "cpu_s": cpu, "load_1min": load.figures(), **flight_cpu(archive)}
+
+
+def flight_cpu(archive: Path) -> dict:
+    """CPU and wall seconds the flights themselves took on their workers (the summary's ``cpu_s``,
+    ``wall_s``): what the run spent outside them is its overhead (start-up, scheduling, transfer)."""
+    import pyarrow.parquet as pq
+
+    rows = [
+        pq.read_table(p, columns=["cpu_s", "wall_s"]).to_pylist()[0] for p in archive.glob("flight=*/summary.parquet")
+    ]
+    return {
+        "flights_cpu_s": sum(r["cpu_s"] for r in rows),
+        "flights_wall_s": sum(r["wall_s"] for r in rows),
+        "per_flight_cpu_s": statistics.fmean(r["cpu_s"] for r in rows),
+    }
 
 
 def copy_partitions(src: Path, dst: Path, copies: int) -> list[str]:
@@ -217,6 +262,11 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=5, help="runs of each query")
     p.add_argument("--speedup-flights", type=int, help="time serial against the workers on this many flights")
     p.add_argument("--copies", type=int, default=1, help="size/query archive: each timed flight this many times")
+    p.add_argument(
+        "--profiler-too",
+        action="store_true",
+        help="also time the workers with Dask's statistical profiler on (Dask's default; swarmtrack turns it off)",
+    )
     p.add_argument("--json", type=Path, help="also write every figure here (with the run's provenance)")
     args = p.parse_args()
     started = provenance()
@@ -237,8 +287,17 @@ def main() -> int:
         f"{len(timed)} flights x {args.duration:g} s x {args.drones} drones timed; {os.cpu_count()} CPUs, "
         f"load average {os.getloadavg()[0]:.1f} at start"
     )
-    serial_s, serial_cpu = _batch(selected, work / "serial", "--serial")
-    dask_s, dask_cpu = _batch(selected, work / "dask", "--workers", str(args.workers))
+    serial = _batch(selected, work / "serial", "--serial")
+    dask = _batch(selected, work / "dask", "--workers", str(args.workers))
+    serial_s, serial_cpu, dask_s, dask_cpu = serial["wall_s"], serial["cpu_s"], dask["wall_s"], dask["cpu_s"]
+    profiled = None
+    if args.profiler_too:
+        env = {**ENV, "SWARMTRACK_BATCH_PROFILE": "1"}
+        profiled = _batch(selected, work / "dask-profiled", "--workers", str(args.workers), env=env)
+        print(
+            f"  with Dask's profiler: {profiled['wall_s']:.1f} s wall, {profiled['cpu_s']:.1f} CPU-s, "
+            f"{profiled['per_flight_cpu_s']:.2f} CPU-s per flight (without: {dask['per_flight_cpu_s']:.2f})"
+        )
     load = os.getloadavg()
     names = [f.name for f in timed]
     same = identical(work / "serial", work / "dask", names)
@@ -256,7 +315,17 @@ def main() -> int:
     worst_query = max(q["median_s"] for k, q in queries.items() if not k.startswith("cli"))
     print(
         f"CPU seconds (user + system): serial {serial_cpu:.1f}, {args.workers} workers {dask_cpu:.1f} "
-        f"(x{dask_cpu / serial_cpu:.2f})"
+        f"(x{dask_cpu / serial_cpu:.2f}); inside the flights: serial {serial['flights_cpu_s']:.1f} "
+        f"({serial['per_flight_cpu_s']:.2f} per flight), workers {dask['flights_cpu_s']:.1f} "
+        f"({dask['per_flight_cpu_s']:.2f} per flight); outside them (start-up, scheduling): serial "
+        f"{serial_cpu - serial['flights_cpu_s']:.1f}, workers {dask_cpu - dask['flights_cpu_s']:.1f}"
+    )
+    # on free cores the workers' wall time is their CPU time spread over them: the load-free estimate
+    cpu_bound = serial_cpu / (dask_cpu / args.workers)
+    print(
+        f"load average (1 min) during the runs: serial {serial['load_1min']['mean']:.1f}, workers "
+        f"{dask['load_1min']['mean']:.1f}; CPU-bound speed-up (serial CPU / (workers' CPU / {args.workers})): "
+        f"{cpu_bound:.2f}x"
     )
     print(
         f"serial: {serial_s:.1f} s   {args.workers} local workers: {dask_s:.1f} s   speed-up {speedup:.2f}x "
