@@ -16,7 +16,13 @@ adaptive tracker's own (``FrameResult.accel_level_mps2``) — so
     x_{k|T}   = x_k + C_k (x_{k+1|T} - F_k x_k)
     P_{k|T}   = P_k + C_k (P_{k+1|T} - P_{k+1|k}) C_k'
 
-exactly filterpy's ``KalmanFilter.rts_smoother`` (a test checks it to 1e-9). A coasting
+exactly filterpy's ``KalmanFilter.rts_smoother`` (a test checks it to 1e-9). Where the filter
+reports its own prediction into a sample (``FrameResult.predicted_states`` and
+``predicted_covariances``), ``x_{k+1|k}`` and ``P_{k+1|k}`` are taken as it computed them, every
+noise its predictor added included (the line-of-sight noise of a one-camera track, which no
+white-acceleration level describes): then the smoother's model is the filter's, step by step.
+``F_k`` stays the constant-velocity transition: the filter's prediction is ``F_k x_k`` plus
+terms that do not depend on ``x_k`` (its acceleration input). A coasting
 sample needs no special case: its ``x_{k+1} = F_k x_k`` and ``P_{k+1} = P_{k+1|k}``, so
 the smoother simply carries the later information back across the gap.
 
@@ -47,6 +53,7 @@ def rts_smooth(
     *,
     accel_std_mps2: float | np.ndarray,
     input_mps2: np.ndarray | None = None,
+    predicted: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Smooth one track.
 
@@ -60,6 +67,8 @@ def rts_smooth(
     input_mps2 : optional (T, 3) known acceleration (m/s², world) held over each sample's step
         to the next, as a filter with an acceleration input predicts: ``x_{k+1|k} = F x_k + G a_k``
         with ``G = [dt²/2 I; dt I]`` (``tracker.motion.acceleration_input``).
+    predicted : optional ``(x_pred (T, 6), P_pred (T, 6, 6))``, the filter's own prediction into
+        each sample (see :func:`rts_smooth_segments`).
 
     Returns
     -------
@@ -73,7 +82,35 @@ def rts_smooth(
         np.array([x.shape[0] if x.ndim == 2 else 0]),
         accel_std_mps2=accel_std_mps2,
         input_mps2=input_mps2,
+        predicted=predicted,
     )
+
+
+def follows_prediction(
+    x: np.ndarray,
+    P: np.ndarray,
+    x_pred: np.ndarray,
+    P_pred: np.ndarray,
+    dt_s: np.ndarray,
+    *,
+    rtol: float = 1e-6,
+) -> np.ndarray:
+    """Whether each reported prediction can have come from the state before it by the
+    filter's model: ``x_pred = F x + G a`` for some input ``a`` and ``P_pred = F P F' + Q`` with
+    ``Q`` positive semi-definite (to ``rtol`` of the prediction's scale).
+
+    ``x, P`` (K, 6), (K, 6, 6): filtered states; ``x_pred, P_pred``: the predictions that
+    followed them, ``dt_s (K,)`` s later. Returns (K,) bool; False where the filter's state
+    was replaced between the two (a restart nobody flagged): a smoother must not link them.
+    """
+    F, _ = cv_models_batched(dt_s, 1.0)
+    d = x_pred - np.einsum("kij,kj->ki", F, x)  # = G a = [dt²/2 a, dt a]
+    scale_x = 1.0 + np.abs(x_pred).max(axis=1)
+    mean_ok = np.abs(d[:, :3] - 0.5 * dt_s[:, None] * d[:, 3:]).max(axis=1) <= rtol * scale_x
+    Q = symmetrize(P_pred - F @ P @ np.swapaxes(F, 1, 2))
+    scale_P = np.abs(P_pred).max(axis=(1, 2))
+    cov_ok = np.linalg.eigvalsh(Q)[:, 0] >= -rtol * scale_P
+    return mean_ok & cov_ok
 
 
 def rts_smooth_segments(
@@ -84,6 +121,7 @@ def rts_smooth_segments(
     *,
     accel_std_mps2: float | np.ndarray,
     input_mps2: np.ndarray | None = None,
+    predicted: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Smooth many tracks at once, stored one after the other.
 
@@ -94,6 +132,11 @@ def rts_smooth_segments(
     lengths : (S,) int, rows per segment (sum = R); zero-length segments are allowed.
     accel_std_mps2 : as in :func:`rts_smooth`: one value or (R,) per row.
     input_mps2 : as in :func:`rts_smooth`, (R, 3) per row, or None (no input).
+    predicted : optional ``(x_pred (R, 6), P_pred (R, 6, 6))``, the filter's own prediction
+        *into* each row from the row before it in its segment. A row whose pair is finite
+        takes them for ``x_{k+1|k}``, ``P_{k+1|k}`` of that step (the level and input of the
+        row before are then not used for it); rows with NaN, and each segment's first row
+        (no step into it), are ignored: those steps use the model.
 
     Returns
     -------
@@ -122,6 +165,11 @@ def rts_smooth_segments(
         x_pred[:, :3] += 0.5 * dt * dt * a
         x_pred[:, 3:] += dt * a
     P_pred = symmetrize(F @ P[k] @ np.swapaxes(F, 1, 2) + Q)  # P_{k+1|k} = F P F' + Q
+    if predicted is not None:  # the filter's own x_{k+1|k}, P_{k+1|k} where it reported them
+        own_x, own_P = _checked_predicted(predicted, R)
+        own = np.isfinite(own_x[k + 1]).all(axis=1) & np.isfinite(own_P[k + 1]).all(axis=(1, 2))
+        x_pred[own] = own_x[k + 1][own]
+        P_pred[own] = symmetrize(own_P[k + 1][own])
     # C = P F' P_pred⁻¹, i.e. C' = P_pred⁻¹ F P (both P symmetric): a solve, not an inverse.
     C = np.swapaxes(np.linalg.solve(P_pred, F @ P[k]), 1, 2)
     gain = np.zeros((R, STATE_DIM, STATE_DIM))
@@ -203,6 +251,19 @@ def _backward(x, P, gain, pred_x, pred_P, starts, lengths) -> tuple[np.ndarray, 
         xs[rows] = x[rows] + np.einsum("kij,kj->ki", C, xs[rows + 1] - pred_x[rows])
         Ps[rows] = symmetrize(P[rows] + C @ (Ps[rows + 1] - pred_P[rows]) @ np.swapaxes(C, 1, 2))
     return xs, Ps
+
+
+def _checked_predicted(predicted, rows: int) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        x_pred, P_pred = predicted
+    except (TypeError, ValueError):
+        raise InputError("predicted must be a pair (x_pred, P_pred)") from None
+    xp, Pp = np.asarray(x_pred, dtype=np.float64), np.asarray(P_pred, dtype=np.float64)
+    if xp.shape != (rows, STATE_DIM) or Pp.shape != (rows, STATE_DIM, STATE_DIM):
+        raise InputError(
+            f"predicted states must have shape ({rows}, 6) and covariances ({rows}, 6, 6), got {xp.shape}, {Pp.shape}"
+        )
+    return xp, Pp
 
 
 def _checked_input(input_mps2: np.ndarray, rows: int) -> np.ndarray:

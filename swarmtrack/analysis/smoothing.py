@@ -13,38 +13,46 @@ re-acquired later) or ``FrameResult.restarted`` (a split-view restart, a restore
 a re-acquisition hand-over: the state was started afresh under the same ID) starts a new span,
 so the smoother never links two filters.
 
-Memory: one row costs 6 + 21 floats (state and the upper triangle of its covariance)
-plus frame, time, id and status — about 250 bytes, 110 MB for a 5-minute, 50-drone,
-30 fps flight.
+Memory: one row costs 2 × (6 + 21) floats (the filtered and the predicted state and the upper
+triangles of their covariances) plus frame, time, id, status, level and input — about 500
+bytes, 225 MB for a 5-minute, 50-drone, 30 fps flight.
 
 The model. ``swarmtrack track --smooth`` runs the default tracker unchanged (the causal
 ``TracksWriter`` file on ``--out`` is replaced atomically at the end; an interrupted run keeps
-the causal frames), and the smoother follows that filter's model as far as its output shows it:
+the causal frames), and the smoother is that filter's own RTS: each result carries every
+track's prior of the frame (``FrameResult.predicted_states``, ``predicted_covariances``: the
+prediction its update started from, with every noise the predictor added — the adaptive
+level, the acceleration input and its error, and for a track one camera alone updates the
+line-of-sight noise of an unseen manoeuvre, ``tracker.prediction``), and the smoother takes
+``x_{k+1|k}``, ``P_{k+1|k}`` from there (:func:`tracker.smoother.rts_smooth_segments`). A
+step whose reported prior cannot have come from the row before by the constant-velocity
+transition (``tracker.smoother.follows_prediction``: an input-shaped mean offset, a positive
+semi-definite added noise) is a restart nobody flagged: the span is cut there and one warning
+says so.
 
-* process noise: each row's step to the next at the white-acceleration level the tracker
-  predicted with (``FrameResult.accel_level_mps2``: that track's adaptive level at that frame,
-  its acceleration input's error included), or the one configured level when the tracker
-  reports none (fixed noise, IMM);
-* acceleration input (rows with a reported level only; a fixed-noise filter has none): the
-  adaptive tracker feeds each track's running acceleration estimate into its prediction.
-  Where a result carries it (``accel_input_mps2``, (M, 3) m/s²) it is used as it is: then the
-  smoother is the filter's own RTS. Otherwise it is estimated from the whole record:
-  the mean of the filtered velocity's differences over a centred window of
-  ±``INPUT_HALF_WINDOW_ROWS`` rows of the span, used as the known input of the step
-  (``x_{k+1|k} = F x_k + G a_k``), its sampling variance (the spread of those differences over
-  the window, divided by their count) added to the step's process noise. Without the input the
-  smoother's constant-velocity mean cuts every turn the filter followed, and its RMSE on
-  swarm-50 is about twice the causal one; with the windowed estimate 0.65 of it, with the
-  filter's own input 0.57 (``benchmarks/bench_smoothing.py``, seed 1, with the hold below).
+For results that carry no prior (hand-made, or from an older tracker) the smoother rebuilds
+the step from what the results show: the level the tracker predicted with
+(``accel_level_mps2``, else the configured one) and the acceleration input (``accel_input_mps2``,
+else an estimate from the whole record: the mean of the filtered velocity's differences over a
+centred window of ±``INPUT_HALF_WINDOW_ROWS`` rows, its sampling variance added to the step's
+process noise). That misses the line-of-sight noise of one-camera stretches, where it is
+not the filter's model.
 
-Safety. A smoothed row is held within ``MAX_DEPARTURE_SIGMA`` (2) filtered position sigmas of
-its filtered row (:func:`tracker.smoother.limit_departure`). Under the filter's own model the
-smoothed-minus-filtered difference has covariance ``P_k - P_{k|T}``, about half of ``P_k`` in
-steady state, so ``d² ≈ χ²₃ / 2`` and a consistent record has ~5 % of its rows beyond 2: the
-hold then costs little, and where the smoother's model is *not* the filter's (an input it
-estimated wrong, a restart nobody flagged) it keeps the smoothed track with the filter's.
-Rows that would have gone beyond ``WARN_DEPARTURE_SIGMA`` (3; ~0.1 % under a consistent
-model) are reported in one warning: the smoother's model misses the filter's there.
+Figures (``benchmarks/bench_smoothing.py``, default tracker, swarm-50 σ 0.5 px): smoothed /
+causal position RMSE 0.543, 0.513, 0.538 on seeds 1-3 (0.530 of the mean), against 0.566,
+0.546, 0.554 from the level and input alone; the loss was at births (the rebuilt model's RMSE
+in a track's first second was above the causal one) and in one-camera stretches. 0.5 is
+below what any RTS smoother of a consistent constant-velocity filter reaches in steady state:
+its position RMSE ratio is above 0.5 at every process-to-measurement noise ratio (0.51-0.55
+at swarm-50's levels and ranges, from the Riccati equations; tests/tracker/test_smoother_floor.py).
+
+Safety. No smoothed row leaves its filtered row by more than ``MAX_DEPARTURE_SIGMA`` (3)
+filtered position sigmas (:func:`tracker.smoother.limit_departure`), and the rows that would
+have are counted in one warning. Under a consistent filter the difference has covariance
+``P_k - P_{k|T}``, about half of ``P_k`` in steady state, so ``d² ≈ χ²₃ / 2`` and ~0.1 % of
+rows are beyond 3; more means the data disagreed with the filter's covariance there (a
+manoeuvre onset the adaptive level followed late: about 1-1.5 % of swarm-50's rows) or a
+restart nobody flagged, and the hold keeps the smoothed track with the filter's.
 """
 
 from __future__ import annotations
@@ -55,14 +63,14 @@ from collections.abc import Callable
 import numpy as np
 
 from swarmtrack.io import PathLike, TracksWriter, atomic_output, check_writable
-from tracker.smoother import limit_departure, rts_smooth_segments
+from tracker.smoother import follows_prediction, limit_departure, rts_smooth_segments
 from tracker.types import STATE_DIM, FrameDetections, FrameResult, TrackStatus
 
 _TRIU = np.triu_indices(STATE_DIM)
 #: half-width, rows, of the centred window the acceleration input is estimated over (±0.27 s at 30 fps)
 INPUT_HALF_WINDOW_ROWS = 8
 #: default bound of a smoothed row's distance from its filtered row, in filtered position sigmas
-MAX_DEPARTURE_SIGMA = 2.0
+MAX_DEPARTURE_SIGMA = 3.0
 #: rows that would have gone further than this from their filtered row are reported (one warning)
 WARN_DEPARTURE_SIGMA = 3.0
 
@@ -106,6 +114,7 @@ class SmoothingCollector:
                 else np.array(result.accel_level_mps2[keep], np.float64),
                 _restarted(result, keep),
                 _reported_input(result, keep),
+                *_reported_prediction(result, keep),
             )
         )
         self._results += 1
@@ -117,8 +126,10 @@ class SmoothingCollector:
     def columns(self) -> dict[str, np.ndarray]:
         """Everything recorded: ``frame, time_s, sequence, track_id (R,), state (R, 6),
         state_covariance (R, 6, 6), status (R,) int8, accel_level_mps2 (R,)`` (NaN where the
-        tracker reported no level), restarted (R,) bool, accel_input_mps2 (R, 3)`` (NaN where
-        the results carry no input), rows in recording order."""
+        tracker reported no level), ``restarted (R,) bool, accel_input_mps2 (R, 3)`` (NaN where
+        the results carry no input), ``predicted_state (R, 6), predicted_covariance (R, 6, 6)``
+        (the filter's prior of the row; NaN where the results carry none), rows in recording
+        order."""
         names = (
             "frame",
             "time_s",
@@ -130,22 +141,31 @@ class SmoothingCollector:
             "accel_level_mps2",
             "restarted",
             "accel_input_mps2",
+            "predicted_state",
+            "predicted_triu",
         )
         if not self._blocks:
             empty = {
                 "state": np.zeros((0, STATE_DIM)),
                 "covariance_triu": np.zeros((0, _TRIU[0].size)),
                 "accel_input_mps2": np.zeros((0, 3)),
+                "predicted_state": np.zeros((0, STATE_DIM)),
+                "predicted_triu": np.zeros((0, _TRIU[0].size)),
             }
             cols: dict[str, np.ndarray] = {k: empty.get(k, np.zeros(0, _EMPTY_DTYPES.get(k, np.int64))) for k in names}
         else:
             cols = {k: np.concatenate([b[i] for b in self._blocks]) for i, k in enumerate(names)}
-        P = np.zeros((cols["state"].shape[0], STATE_DIM, STATE_DIM))
-        P[:, _TRIU[0], _TRIU[1]] = cols["covariance_triu"]
-        P[:, _TRIU[1], _TRIU[0]] = cols["covariance_triu"]
-        cols["state_covariance"] = P
-        del cols["covariance_triu"]
+        cols["state_covariance"] = _full(cols.pop("covariance_triu"))
+        cols["predicted_covariance"] = _full(cols.pop("predicted_triu"))
         return cols
+
+
+def _full(triu: np.ndarray) -> np.ndarray:
+    """(R, 6, 6) symmetric matrices from their (R, 21) upper triangles."""
+    P = np.zeros((triu.shape[0], STATE_DIM, STATE_DIM))
+    P[:, _TRIU[0], _TRIU[1]] = triu
+    P[:, _TRIU[1], _TRIU[0]] = triu
+    return P
 
 
 _EMPTY_DTYPES = {"accel_level_mps2": np.float64, "restarted": np.bool_}
@@ -166,6 +186,16 @@ def _reported_input(result: FrameResult, keep: np.ndarray) -> np.ndarray:
     if a is None or np.shape(a) != (np.asarray(result.track_ids).shape[0], 3):
         return np.full((keep.size, 3), np.nan)
     return np.array(np.asarray(a, np.float64)[keep])
+
+
+def _reported_prediction(result: FrameResult, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 6), (n, 21): the kept rows' prior of this frame (``predicted_states`` and the upper
+    triangle of ``predicted_covariances``) where the result carries them; NaN rows otherwise."""
+    M = np.asarray(result.track_ids).shape[0]
+    xp, Pp = getattr(result, "predicted_states", None), getattr(result, "predicted_covariances", None)
+    if xp is None or Pp is None or np.shape(xp) != (M, STATE_DIM) or np.shape(Pp) != (M, STATE_DIM, STATE_DIM):
+        return np.full((keep.size, STATE_DIM), np.nan), np.full((keep.size, _TRIU[0].size), np.nan)
+    return np.array(np.asarray(xp, np.float64)[keep]), np.asarray(Pp, np.float64)[keep][:, _TRIU[0], _TRIU[1]]
 
 
 def _stderr_warning(message: str) -> None:
@@ -210,12 +240,19 @@ def smoothed_tracks(
     new_span = np.ones(order.size, bool)
     new_span[1:] = (ids[1:] != ids[:-1]) | (seq[1:] != seq[:-1] + 1)
     new_span |= cols["restarted"][order]  # a restart or hand-over: a new filter from this row on
+    x, t, P_f = cols["state"][order], cols["time_s"][order], cols["state_covariance"][order]
+    x_pred, P_pred = cols["predicted_state"][order], cols["predicted_covariance"][order]
+    # a step whose reported prior does not follow from the row before (a restart nobody
+    # flagged) starts a new span too
+    given = np.isfinite(x_pred).all(axis=1) & np.isfinite(P_pred).all(axis=(1, 2))
+    step = np.flatnonzero(~new_span[1:] & given[1:])  # rows with a reported step into the next
+    unlinked = step[~follows_prediction(x[step], P_f[step], x_pred[step + 1], P_pred[step + 1], t[step + 1] - t[step])]
+    new_span[unlinked + 1] = True
     starts = np.flatnonzero(new_span)
     lengths = np.diff(np.append(starts, order.size))
     recorded = cols["accel_level_mps2"][order]
     adaptive = np.isfinite(recorded) & (recorded > 0)  # rows the adaptive tracker (with its input) predicted
     level = np.where(adaptive, recorded, accel_std_mps2)
-    x, t, P_f = cols["state"][order], cols["time_s"][order], cols["state_covariance"][order]
     accel, accel_var = acceleration_input(x, t, lengths, half_window_rows=INPUT_HALF_WINDOW_ROWS)
     reported = np.all(np.isfinite(cols["accel_input_mps2"][order]), axis=1)  # the filter's own input
     accel[reported] = cols["accel_input_mps2"][order][reported]
@@ -223,7 +260,13 @@ def smoothed_tracks(
     accel[~adaptive] = 0.0
     accel_var[~adaptive] = 0.0
     xs, Ps = rts_smooth_segments(
-        x, P_f, t, lengths, accel_std_mps2=np.sqrt(level * level + accel_var), input_mps2=accel
+        x,
+        P_f,
+        t,
+        lengths,
+        accel_std_mps2=np.sqrt(level * level + accel_var),
+        input_mps2=accel,
+        predicted=(x_pred, P_pred),
     )
     xs, Ps, departure = limit_departure(x, P_f, xs, Ps, max_sigma=max_departure_sigma)
     far = departure > max(warn_departure_sigma, max_departure_sigma)
@@ -231,7 +274,12 @@ def smoothed_tracks(
         (on_warning or _stderr_warning)(
             f"--smooth: {int(far.sum())} of {far.size} rows ({np.unique(ids[far]).size} tracks) would have left "
             f"their filtered track by more than {warn_departure_sigma:g} sigma (up to {departure.max():.1f}); "
-            f"they were held at {max_departure_sigma:g} sigma (the smoother's model misses the filter's there)"
+            f"they were held at {max_departure_sigma:g} sigma (the data disagreed with the filter's covariance there)"
+        )
+    if unlinked.size:
+        (on_warning or _stderr_warning)(
+            f"--smooth: {unlinked.size} steps of {np.unique(ids[unlinked]).size} tracks where the tracker's "
+            "prediction did not follow from its previous state (a restart it did not flag): smoothed as separate spans"
         )
     out_order = np.lexsort((ids, cols["frame"][order]))
     x, P = xs[out_order], Ps[out_order]
@@ -286,13 +334,16 @@ def acceleration_input(
     return mean, np.where(none, 0.0, spread / safe)
 
 
-def write_smoothed_tracks(path: PathLike, columns: dict[str, np.ndarray], *, with_covariance: bool = True) -> int:
+def write_smoothed_tracks(
+    path: PathLike, columns: dict[str, np.ndarray], *, with_covariance: bool = True, origin=None
+) -> int:
     """Write ``columns`` (from :func:`smoothed_tracks`) as tracks.csv, atomically; returns the rows written.
 
     The rows go through :class:`swarmtrack.io.TracksWriter` into the temporary file of
     :func:`swarmtrack.io.atomic_output` (same format, byte for byte, as the causal file), which
     then replaces ``path`` in one rename: a reader sees the causal file or the smoothed one,
-    never a mixture.
+    never a mixture. ``origin`` (a ``swarmtrack.geodesy.GeodeticOrigin``, as the causal
+    writer was given) adds the ``lat_deg, lon_deg, alt_m`` columns of the smoothed positions.
     """
     check_writable(path)
     frame = np.asarray(columns["frame"], np.int64)
@@ -306,7 +357,7 @@ def write_smoothed_tracks(path: PathLike, columns: dict[str, np.ndarray], *, wit
     status = np.where(np.asarray(columns["status"]) == "confirmed", TrackStatus.CONFIRMED, TrackStatus.COASTING).astype(
         np.int8
     )
-    with atomic_output(path) as tmp, TracksWriter(tmp, with_covariance=with_covariance) as writer:
+    with atomic_output(path) as tmp, TracksWriter(tmp, with_covariance=with_covariance, origin=origin) as writer:
         for lo, hi in zip(bounds[:-1], bounds[1:]):
             if hi > lo:
                 writer.write_frame(

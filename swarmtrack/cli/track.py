@@ -76,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
             args.out,
             smoothed_tracks(collector, accel_std_mps2=config.accel_std_mps2),
             with_covariance=not args.no_covariance,
+            origin=_geodetic(args, rig),  # the causal file's lat/lon/alt columns, of the smoothed positions
         )
         print(f"smoothed {rows} rows (Rauch-Tung-Striebel) -> {args.out}", file=out)
     print(

@@ -1,27 +1,24 @@
-"""``--smooth`` is safe (issue 16): spans cut at tracker restarts, the forward filter's own
-input used where the results carry it, and no smoothed row far from its filtered one unwarned."""
+"""``--smooth`` is safe (issue 16): spans cut at tracker restarts (flagged, or seen in a reported
+prior that does not follow), the forward filter's own prediction and input used where the
+results carry them, and no smoothed row far from its filtered one unwarned."""
 
 from __future__ import annotations
-
-import dataclasses
 
 import numpy as np
 import pytest
 
-from swarmtrack.analysis.smoothing import SmoothingCollector, smoothed_tracks
-from tracker.motion import cv_transition
+from swarmtrack.analysis.smoothing import (
+    MAX_DEPARTURE_SIGMA,
+    WARN_DEPARTURE_SIGMA,
+    SmoothingCollector,
+    smoothed_tracks,
+)
+from tracker.motion import cv_process_noise, cv_transition
 from tracker.smoother import rts_smooth
 from tracker.types import FrameResult, TrackStatus
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class _ResultWithInput(FrameResult):
-    """A result that also reports each track's next acceleration input (m/s², world)."""
-
-    accel_input_mps2: np.ndarray | None = None
-
-
-def _result(frame, time_s, states, P, *, restarted=None, level=None, accel_input=None) -> FrameResult:
+def _result(frame, time_s, states, P, *, restarted=None, level=None, accel_input=None, predicted=None) -> FrameResult:
     n = len(states)
     z = np.zeros(n)
     kw = dict(
@@ -38,9 +35,10 @@ def _result(frame, time_s, states, P, *, restarted=None, level=None, accel_input
         camera_masks=np.zeros(n, np.int64),
         accel_level_mps2=None if level is None else np.full(n, float(level)),
         restarted=np.zeros(n, bool) if restarted is None else np.asarray(restarted, bool),
+        accel_input_mps2=None if accel_input is None else np.asarray(accel_input, float),
     )
-    if accel_input is not None:
-        return _ResultWithInput(**kw, accel_input_mps2=np.asarray(accel_input, float))
+    if predicted is not None:
+        kw["predicted_states"], kw["predicted_covariances"] = (np.asarray(a, float) for a in predicted)
     return FrameResult(**kw)
 
 
@@ -80,15 +78,17 @@ def test_a_smoothed_row_never_leaves_its_filtered_one_by_more_than_k_sigma_unwar
     for k in range(40):
         collector.add(_result(k, times[k], x[k : k + 1], P[k : k + 1]))
     warnings: list[str] = []
-    out = smoothed_tracks(collector, accel_std_mps2=1.0, on_warning=warnings.append)  # hold at 2, warn beyond 3
+    out = smoothed_tracks(collector, accel_std_mps2=1.0, on_warning=warnings.append)
     delta = out["position"] - x[:, :3]
     d = np.sqrt(np.einsum("ri,rij,rj->r", delta, np.linalg.inv(P[:, :3, :3]), delta))
-    assert d.max() <= 2.0 + 1e-9
-    held = out["departure_sigma"] > 2.0
-    assert held.sum() > 0 and np.allclose(d[held], 2.0)
-    far = int(np.sum(out["departure_sigma"] > 3.0))
+    k = MAX_DEPARTURE_SIGMA
+    assert d.max() <= k + 1e-9
+    held = out["departure_sigma"] > k
+    assert held.sum() > 0 and np.allclose(d[held], k)
+    far = int(np.sum(out["departure_sigma"] > max(k, WARN_DEPARTURE_SIGMA)))
     assert 0 < far <= held.sum()
-    assert len(warnings) == 1 and f"{far} of 40 rows (1 tracks)" in warnings[0] and "3 sigma" in warnings[0]
+    assert len(warnings) == 1 and f"{far} of 40 rows (1 tracks)" in warnings[0]
+    assert f"{WARN_DEPARTURE_SIGMA:g} sigma" in warnings[0]
     np.testing.assert_allclose(out["covariance"][held], P[held, :3, :3])  # the filter's, where held
 
 
@@ -163,3 +163,74 @@ def test_smoothing_is_no_worse_than_the_default_causal_tracker(name: str, seed: 
     )
     assert smooth.mota >= causal.mota and smooth.num_switches <= causal.num_switches
     assert smooth.position_rmse_m < causal.position_rmse_m
+
+
+def _noisy_record(times: np.ndarray, extra_from: int, extra_to: int):
+    """A consistent 1-track record (a Kalman filter of a 2 m/s flight, positions measured at
+    5 cm) whose steps ``extra_from``..``extra_to`` had extra process noise along y: filtered
+    states, covariances, and the predictions into each row (NaN for the first)."""
+    rng = np.random.default_rng(11)
+    T = times.size
+    Hm = np.hstack([np.eye(3), np.zeros((3, 3))])
+    x, P = np.array([0.0, 0.0, 10.0, 2.0, 0.0, 0.0]), np.diag([0.0025] * 3 + [0.04] * 3)
+    xs, Ps, xp, Pp = np.zeros((T, 6)), np.zeros((T, 6, 6)), np.full((T, 6), np.nan), np.full((T, 6, 6), np.nan)
+    for k in range(T):
+        if k:
+            dt = times[k] - times[k - 1]
+            F, Q = cv_transition(dt), cv_process_noise(dt, 1.0)
+            if extra_from <= k <= extra_to:
+                Q = Q + np.diag([0, dt**3 / 3, 0, 0, dt, 0]) * 25.0
+            x, P = F @ x, F @ P @ F.T + Q
+            xp[k], Pp[k] = x, P
+        z = np.array([2.0 * times[k], 0.3 * np.sin(3 * times[k]) * (extra_from <= k <= extra_to), 10.0])
+        S = Hm @ P @ Hm.T + 0.0025 * np.eye(3)
+        K = P @ Hm.T @ np.linalg.inv(S)
+        x, P = x + K @ (z + rng.normal(0, 0.05, 3) - Hm @ x), (np.eye(6) - K @ Hm) @ P
+        xs[k], Ps[k] = x, P
+    return xs, Ps, xp, Pp
+
+
+def test_the_filters_reported_priors_are_its_model() -> None:
+    """Rows that carry the filter's prior are smoothed with it: the extra noise of some steps
+    (as the tracker's line-of-sight noise) is the filter's, though no level shows it."""
+    times = np.arange(60) / 30.0
+    xs, Ps, xp, Pp = _noisy_record(times, 20, 40)
+    want, _ = rts_smooth(xs, Ps, times, accel_std_mps2=1.0, predicted=(xp, Pp))
+    level_only, _ = rts_smooth(xs, Ps, times, accel_std_mps2=1.0)
+
+    def smooth(with_prior: bool) -> np.ndarray:
+        collector = SmoothingCollector()
+        for k in range(times.size):
+            pred = (xp[k : k + 1], Pp[k : k + 1]) if with_prior else None
+            collector.add(
+                _result(
+                    k, times[k], xs[k : k + 1], Ps[k : k + 1], level=1.0, accel_input=np.zeros((1, 3)), predicted=pred
+                )
+            )
+        return smoothed_tracks(collector, accel_std_mps2=1.0, max_departure_sigma=np.inf, on_warning=lambda _: None)
+
+    np.testing.assert_allclose(smooth(True)["position"], want[:, :3], atol=1e-9)
+    np.testing.assert_allclose(smooth(False)["position"], level_only[:, :3], atol=1e-9)
+    assert np.abs(want - level_only).max() > 1e-3
+
+
+def test_a_prior_that_does_not_follow_cuts_the_span_with_a_warning() -> None:
+    """A state replaced between two frames without the restart flag: the reported prior of the
+    next frame is the prediction of the new state, not of the reported one. The span is cut
+    there (as a flagged restart would cut it) and one warning says so."""
+    times = np.arange(40) / 30.0
+    xs, Ps, xp, Pp = _noisy_record(times, 99, 99)
+    xs_jump, xp_jump = xs.copy(), xp.copy()
+    xs_jump[20:, 1] += 4.0  # from row 20 on the track is another filter's
+    xp_jump[21:, 1] += 4.0  # its predictions too; the prior of row 20 still follows row 19
+    xp_jump[20, 1] += 4.0  # ... unless the state was replaced before row 20's update
+    collector = SmoothingCollector()
+    for k in range(40):
+        collector.add(_result(k, times[k], xs_jump[k : k + 1], Ps[k : k + 1], level=1.0, accel_input=np.zeros((1, 3)),
+                              predicted=(xp_jump[k : k + 1], Pp[k : k + 1])))  # fmt: skip
+    warnings: list[str] = []
+    out = smoothed_tracks(collector, accel_std_mps2=1.0, on_warning=warnings.append)
+    a, _ = rts_smooth(xs_jump[:20], Ps[:20], times[:20], accel_std_mps2=1.0, predicted=(xp_jump[:20], Pp[:20]))
+    b, _ = rts_smooth(xs_jump[20:], Ps[20:], times[20:], accel_std_mps2=1.0, predicted=(xp_jump[20:], Pp[20:]))
+    np.testing.assert_allclose(out["position"], np.concatenate([a, b])[:, :3], atol=1e-9)
+    assert any("1 steps of 1 tracks" in w and "did not follow" in w for w in warnings)
