@@ -5,8 +5,8 @@ the adaptive constant-velocity filter, noise estimated from the data, nothing ta
 scenario):
 
 * ``--smooth``: the default causal tracker's tracks, then RTS-smoothed with that filter's own
-  per-track, per-frame process-noise level (what ``swarmtrack track --smooth`` writes; the
-  forward filter is not changed);
+  model step by step (its reported prior of every track and frame, ``FrameResult.predicted_*``:
+  what ``swarmtrack track --smooth`` writes; the forward filter is not changed);
 * ``--motion imm``: ``TrackerConfig(motion="imm")`` at its defaults against the default CV.
 
     python benchmarks/bench_offline.py                    # seeds 1 2 3 (a few minutes)
@@ -28,6 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.figures_provenance import provenance  # noqa: E402
 from scenarios.catalog import build_scenario  # noqa: E402
 from scenarios.metrics import evaluate, range_error_in_band  # noqa: E402
 from swarmtrack.analysis.report import write_report  # noqa: E402
@@ -169,7 +170,7 @@ def main() -> None:
     except (AttributeError, OSError):
         pass
     seeds = args.seeds[:1] if args.quick else args.seeds
-    out: dict = {"benchmark": "bench_offline", "quick": bool(args.quick)}
+    out: dict = {"benchmark": "bench_offline", "quick": bool(args.quick), "provenance": provenance()}
     bench_smoothing(seeds, out)
     bench_imm(seeds, out)
     bench_report(1.0 if args.quick else 5.0, out)

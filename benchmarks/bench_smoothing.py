@@ -6,9 +6,14 @@ tracks ``swarmtrack track --smooth`` would write from the same run are both scor
 with ``--smooth`` no worse than causal on ``maneuver`` seeds 1-3 and on swarm-50; smoothed
 position RMSE <= 0.5 of the causal one on swarm-50 (mean over seeds).
 
+The smoother is the filter's own RTS (each result carries the prior of every track,
+``FrameResult.predicted_states`` / ``predicted_covariances``); ``--without-prior`` drops those
+fields so the smoother rebuilds each step from the reported level and input, as it did before
+(the comparison shows what the filter's own model is worth).
+
     python benchmarks/bench_smoothing.py                  # maneuver 1-3, swarm-50 1-3
     python benchmarks/bench_smoothing.py --quick          # maneuver 1-3, swarm-50 seed 1
-    python benchmarks/bench_smoothing.py --json out.json  # also every figure as JSON
+    python benchmarks/bench_smoothing.py --json out.json  # also every figure as JSON (with provenance)
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.figures_provenance import provenance  # noqa: E402
 from scenarios.catalog import build_scenario  # noqa: E402
 from scenarios.metrics import evaluate  # noqa: E402
 from swarmtrack.analysis.smoothing import (  # noqa: E402
@@ -40,26 +46,12 @@ from tracker.multi_tracker import MultiDroneTracker  # noqa: E402
 from tracker.types import FrameResult  # noqa: E402
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class _WithFilterInput(FrameResult):
-    """A result that also carries the acceleration input of each track's next prediction."""
-
-    accel_input_mps2: np.ndarray | None = None
+def _without_prior(r: FrameResult) -> FrameResult:
+    """``r`` without the filter's priors: the smoother then rebuilds each step from the level and input."""
+    return dataclasses.replace(r, predicted_states=None, predicted_covariances=None)
 
 
-def _with_filter_input(tracker: MultiDroneTracker, r: FrameResult) -> FrameResult:
-    """``r`` plus the tracker's own acceleration input, read from its internal track table:
-    what ``FrameResult.accel_input_mps2`` would carry once the tracker reports it (a
-    measurement aid only; the CLI never does this)."""
-    table = tracker._state.tracks  # a private name, read by this benchmark only (see the docstring)
-    a = getattr(table, "accel_in_mps2", None)
-    if a is None or not np.array_equal(table.ids, r.track_ids):
-        return r
-    fields = {f.name: getattr(r, f.name) for f in dataclasses.fields(r)}
-    return _WithFilterInput(**fields, accel_input_mps2=np.array(a))
-
-
-def track_and_smooth(name: str, seed: int, *, filter_input: bool = False) -> dict:
+def track_and_smooth(name: str, seed: int, *, with_prior: bool = True) -> dict:
     """One default-tracker run of ``name``/``seed``: causal and smoothed figures."""
     s = build_scenario(name, seed=seed)
     config = TrackerConfig()
@@ -68,7 +60,7 @@ def track_and_smooth(name: str, seed: int, *, filter_input: bool = False) -> dic
     results = []
     for frame in scenario_frames(s):
         r = tracker.step(frame)
-        collector.add(_with_filter_input(tracker, r) if filter_input else r)
+        collector.add(r if with_prior else _without_prior(r))
         results.append(r)
     centre = np.mean([c.center_world for c in s.rig.cameras], axis=0)
     messages: list[str] = []
@@ -78,7 +70,7 @@ def track_and_smooth(name: str, seed: int, *, filter_input: bool = False) -> dic
     out = {
         "scenario": name,
         "seed": seed,
-        "filter_input": filter_input,
+        "with_prior": with_prior,
         "smoother_warnings": [str(w.message) for w in caught] + messages,
         "held_rows": int(np.sum(smooth["departure_sigma"] > MAX_DEPARTURE_SIGMA)),
         "warned_rows": int(np.sum(smooth["departure_sigma"] > WARN_DEPARTURE_SIGMA)),
@@ -103,7 +95,7 @@ def show(r: dict) -> bool:
     print(
         f"  {r['scenario']:>9s} seed {r['seed']}: MOTA {c['mota']:.4f} -> {s['mota']:.4f}"
         f"  IDSW {c['idsw']} -> {s['idsw']}  FP {c['fp']} -> {s['fp']}  FN {c['fn']} -> {s['fn']}"
-        f"  RMSE {c['rmse_m']:.4f} -> {s['rmse_m']:.4f} m  {'PASS' if ok else 'MISS'}"
+        f"  RMSE {c['rmse_m']:.4f} -> {s['rmse_m']:.4f} m ({s['rmse_m'] / c['rmse_m']:.3f})  {'PASS' if ok else 'MISS'}"
         + f"  (held {r['held_rows']} of {r['rows']} rows at {MAX_DEPARTURE_SIGMA:g} sigma,"
         f" {r['warned_rows']} beyond {WARN_DEPARTURE_SIGMA:g})"
     )
@@ -116,26 +108,35 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--scenarios", nargs="+", default=["maneuver", "swarm-50"])
     ap.add_argument(
-        "--filter-input",
+        "--without-prior",
         action="store_true",
-        help="also give the smoother the tracker's own acceleration input (read from its internals): "
-        "the figures FrameResult.accel_input_mps2 would give",
+        help="drop FrameResult.predicted_states/covariances: the smoother rebuilds each step from the "
+        "reported level and acceleration input (the model it used before the filter reported its priors)",
     )
-    ap.add_argument("--json", type=Path)
+    ap.add_argument("--json", type=Path, help="also write every figure here, with the run's provenance")
     args = ap.parse_args()
     try:
         os.sched_setaffinity(0, {0})
     except (AttributeError, OSError):
         pass
-    out: dict = {"benchmark": "bench_smoothing", "runs": []}
-    source = "the tracker's own input" if args.filter_input else "the input estimated from the record"
+    out: dict = {
+        "benchmark": "bench_smoothing",
+        "quick": bool(args.quick),
+        "provenance": provenance(),
+        "with_prior": not args.without_prior,
+        "max_departure_sigma": MAX_DEPARTURE_SIGMA,
+        "warn_departure_sigma": WARN_DEPARTURE_SIGMA,
+        "runs": [],
+    }
+    source = "the level and input the results report" if args.without_prior else "the filter's own prior of every step"
     print(f"== --smooth against the default causal tracker ({source}): causal -> smoothed")
     for name in args.scenarios:
         seeds = args.seeds[:1] if (args.quick and name == "swarm-50") else args.seeds
         for seed in seeds:
-            r = track_and_smooth(name, seed, filter_input=args.filter_input)
+            r = track_and_smooth(name, seed, with_prior=not args.without_prior)
             r["ok"] = show(r)
             out["runs"].append(r)
+    out["mota_idsw_ok"] = all(r["ok"] for r in out["runs"])
     swarm = [r for r in out["runs"] if r["scenario"] == "swarm-50"]
     if swarm:
         ratio = float(
