@@ -93,11 +93,14 @@ def follows_prediction(
     P_pred: np.ndarray,
     dt_s: np.ndarray,
     *,
-    rtol: float = 1e-6,
+    mean_rtol: float = 1e-6,
+    cov_rtol: float = 1e-2,
 ) -> np.ndarray:
     """Whether each reported prediction can have come from the state before it by the
-    filter's model: ``x_pred = F x + G a`` for some input ``a`` and ``P_pred = F P F' + Q`` with
-    ``Q`` positive semi-definite (to ``rtol`` of the prediction's scale).
+    filter's model: ``x_pred = F x + G a`` for some input ``a`` (to ``mean_rtol`` of the state's
+    scale) and ``P_pred = F P F' + Q`` with ``Q`` positive semi-definite (its smallest eigenvalue
+    above ``-cov_rtol`` times the prediction's scale: the IMM's combined prediction carries its
+    acceleration model's cross terms, which leave ``Q`` a little indefinite, ~1e-5 of the scale).
 
     ``x, P`` (K, 6), (K, 6, 6): filtered states; ``x_pred, P_pred``: the predictions that
     followed them, ``dt_s (K,)`` s later. Returns (K,) bool; False where the filter's state
@@ -106,10 +109,10 @@ def follows_prediction(
     F, _ = cv_models_batched(dt_s, 1.0)
     d = x_pred - np.einsum("kij,kj->ki", F, x)  # = G a = [dt²/2 a, dt a]
     scale_x = 1.0 + np.abs(x_pred).max(axis=1)
-    mean_ok = np.abs(d[:, :3] - 0.5 * dt_s[:, None] * d[:, 3:]).max(axis=1) <= rtol * scale_x
+    mean_ok = np.abs(d[:, :3] - 0.5 * dt_s[:, None] * d[:, 3:]).max(axis=1) <= mean_rtol * scale_x
     Q = symmetrize(P_pred - F @ P @ np.swapaxes(F, 1, 2))
     scale_P = np.abs(P_pred).max(axis=(1, 2))
-    cov_ok = np.linalg.eigvalsh(Q)[:, 0] >= -rtol * scale_P
+    cov_ok = np.linalg.eigvalsh(Q)[:, 0] >= -cov_rtol * scale_P
     return mean_ok & cov_ok
 
 

@@ -234,3 +234,30 @@ def test_a_prior_that_does_not_follow_cuts_the_span_with_a_warning() -> None:
     b, _ = rts_smooth(xs_jump[20:], Ps[20:], times[20:], accel_std_mps2=1.0, predicted=(xp_jump[20:], Pp[20:]))
     np.testing.assert_allclose(out["position"], np.concatenate([a, b])[:, :3], atol=1e-9)
     assert any("1 steps of 1 tracks" in w and "did not follow" in w for w in warnings)
+
+
+def test_the_imms_combined_priors_are_followed_and_smoothed() -> None:
+    """``--motion imm``: the combined prediction of its two models follows the state before
+    (no span cut, no warning that it did not) and smoothing it keeps MOTA and ID switches and
+    lowers the RMSE (maneuver seed 1, 6 s: measured 0.16 -> 0.08 m over the full 10 s)."""
+    from scenarios.catalog import build_scenario
+    from scenarios.metrics import evaluate
+    from swarmtrack.pipeline import collect_tracks, scenario_frames
+    from tracker.config import TrackerConfig
+    from tracker.multi_tracker import MultiDroneTracker
+
+    s = build_scenario("maneuver", seed=1, duration_s=6.0)
+    config = TrackerConfig(motion="imm")
+    tracker, collector, results = MultiDroneTracker(s.rig, config), SmoothingCollector(), []
+    for frame in scenario_frames(s):
+        r = tracker.step(frame)
+        collector.add(r)
+        results.append(r)
+    warnings: list[str] = []
+    smooth = smoothed_tracks(collector, accel_std_mps2=config.accel_std_mps2, on_warning=warnings.append)
+    assert not any("did not follow" in w for w in warnings), warnings
+    centre = np.mean([c.center_world for c in s.rig.cameras], axis=0)
+    causal = evaluate(s.truth, collect_tracks(results), origin_world=centre)
+    smoothed = evaluate(s.truth, smooth, origin_world=centre)
+    assert smoothed.mota >= causal.mota and smoothed.num_switches <= causal.num_switches
+    assert smoothed.position_rmse_m < 0.8 * causal.position_rmse_m
