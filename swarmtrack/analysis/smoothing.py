@@ -39,20 +39,23 @@ process noise). That misses the line-of-sight noise of one-camera stretches, whe
 not the filter's model.
 
 Figures (``benchmarks/bench_smoothing.py``, default tracker, swarm-50 σ 0.5 px): smoothed /
-causal position RMSE 0.543, 0.513, 0.538 on seeds 1-3 (0.530 of the mean), against 0.566,
-0.546, 0.554 from the level and input alone; the loss was at births (the rebuilt model's RMSE
-in a track's first second was above the causal one) and in one-camera stretches. 0.5 is
-below what any RTS smoother of a consistent constant-velocity filter reaches in steady state:
-its position RMSE ratio is above 0.5 at every process-to-measurement noise ratio (0.51-0.55
-at swarm-50's levels and ranges, from the Riccati equations; tests/tracker/test_smoother_floor.py).
+causal position RMSE 0.543, 0.512, 0.537 on seeds 1-3 (0.530 of the mean), against 0.567,
+0.532, 0.548 (0.549) from the level and input alone (``--without-prior``); the rebuilt model
+lost most at births (in a track's first second its RMSE was above the causal one) and in
+one-camera stretches. 0.5 is below what any RTS smoother of a consistent constant-velocity
+filter reaches in steady state: its position RMSE ratio is above 0.5 at every
+process-to-measurement noise ratio (0.51-0.55 at swarm-50's levels and ranges, from the
+Riccati equations; tests/tracker/test_smoother_floor.py). ``maneuver`` seeds 1-3: MOTA
+0.982/0.949/0.952 -> 0.996/0.994/0.974, no ID switch, RMSE ratio 0.59-0.65.
 
 Safety. No smoothed row leaves its filtered row by more than ``MAX_DEPARTURE_SIGMA`` (3)
 filtered position sigmas (:func:`tracker.smoother.limit_departure`), and the rows that would
 have are counted in one warning. Under a consistent filter the difference has covariance
 ``P_k - P_{k|T}``, about half of ``P_k`` in steady state, so ``d² ≈ χ²₃ / 2`` and ~0.1 % of
 rows are beyond 3; more means the data disagreed with the filter's covariance there (a
-manoeuvre onset the adaptive level followed late: about 1-1.5 % of swarm-50's rows) or a
-restart nobody flagged, and the hold keeps the smoothed track with the filter's.
+manoeuvre the adaptive level followed late: 1-1.5 % of swarm-50's rows, 17-20 % of
+``maneuver``'s) or a restart nobody flagged, and the hold keeps the smoothed track with the
+filter's.
 """
 
 from __future__ import annotations
