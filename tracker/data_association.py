@@ -19,6 +19,10 @@ from tracker.small_arrays import any_true, filled
 from tracker.state import TrackerState
 from tracker.track_table import TENTATIVE
 
+# state variance (px²) of a track's predicted pixel, in units of the camera's noise variance,
+# beyond which a camera that had lost the track must see it twice before it updates it again
+_WIDE_GATE = 1.0
+
 
 class Associator(Role):
     """``associate(views)``: ``(N, V)`` detection index per track and view (-1: none) and the
@@ -96,6 +100,17 @@ class Associator(Role):
         mr, md = assign(ri, di, cost, miss_cost=miss, shape=(uv.shape[0], dets_px.shape[0]))
         view_local = mr // N
         track_rows, det_views = mr - view_local * N, np.asarray(seen_views)[view_local]
+        keep = self._confirm_new_views(
+            track_rows, det_views, dets_px[md] - uv[mr], A_all[mr], J_v.reshape(-1, 2, 3)[mr]
+        )
+        if keep is not None:
+            mr, md, track_rows, det_views, view_local = (
+                mr[keep],
+                md[keep],
+                track_rows[keep],
+                det_views[keep],
+                view_local[keep],
+            )
         track_dets[track_rows, det_views] = md - np.asarray(det_offset)[view_local]
         # Each assigned detection's Mahalanobis² (its update's robust weight) and, for the noise
         # estimate, its innovation and the state's part of its covariance.
@@ -108,6 +123,46 @@ class Associator(Role):
         self._st.noise_obs = (track_rows, det_views, y, A_all[mr]) if self._camnoise.estimating else None
         self._st.merged_var = self._merged_blob_variance(ri, di, mr, md, uv, N, dets_px.shape[0], [v for v, _ in seen])
         return track_dets, projections
+
+    def _confirm_new_views(self, rows, views, y, A, J) -> np.ndarray | None:
+        """Which assigned pairs to keep (None: all): a camera that had lost a confirmed track
+        whose gate there is wide (its range dead-reckoned in one view) gives it back only on
+        a second detection consistent with the first.
+
+        A wide gate is a long stretch of the camera's epipolar line, where one clutter point
+        or a neighbour's blob lands now and then; taken at once, it collapses the track's
+        range onto the wrong point. So the first detection is held (the track coasts in that
+        view), and the next one assigned within ``restore_repeat_s`` is taken when the two
+        innovations agree: their difference cancels the shared range error and leaves pixel
+        noise (2σ²) plus the velocity's spread over the interval, a gate of a few pixels.
+        """
+        tr, st = self._st.tracks, self._st
+        t = st.time if st.time is not None else 0.0
+        window = self.config.restore_repeat_s
+        if st.view_holds:
+            st.view_holds = {k: v for k, v in st.view_holds.items() if t - v[0] <= window}
+        if rows.size == 0:
+            return None
+        sig2 = self._camnoise.sigma2[views]
+        lost = t - tr.view_seen_s[rows, views] > window
+        wide = lost & (tr.status[rows] != TENTATIVE) & (np.linalg.eigvalsh(A)[:, -1] > _WIDE_GATE * sig2)
+        if not any_true(wide):
+            return None
+        keep = np.ones(rows.size, bool)
+        for k in np.flatnonzero(wide):
+            key = (int(tr.ids[rows[k]]), int(views[k]))
+            held = st.view_holds.get(key)
+            if held is not None:
+                dt = t - held[0]
+                Pvv = tr.P[rows[k], 3:, 3:]
+                S = 2.0 * sig2[k] * np.eye(2) + dt * dt * (J[k] @ Pvv @ J[k].T)
+                d = y[k] - held[1]
+                if float(d @ np.linalg.solve(S, d)) < self._gate2:
+                    del st.view_holds[key]
+                    continue  # confirmed: the view is back
+            st.view_holds[key] = (t, y[k].copy())
+            keep[k] = False
+        return keep
 
     def _merged_blob_variance(self, ri, di, mr, md, uv, N: int, n_dets: int, views: list[int]) -> np.ndarray | None:
         """(N, V) extra pixel variance for detections that may be two drones merged into one blob.

@@ -33,6 +33,8 @@ class TrackerState:
     restore_seen: dict[int, tuple] = field(
         default_factory=dict
     )  # track ID -> (time, point, cov) of a lost view's candidate
+    # (track ID, view) -> (time, innovation (2,) px) of a lost view's first detection, held
+    view_holds: dict[tuple[int, int], tuple] = field(default_factory=dict)
     # births of the last ``TWO_POINT_WINDOW_S``: positions (m), covariances (m²), times (s)
     recent_births: tuple = field(default_factory=lambda: (np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0)))
     alive_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # pre-lifecycle rows kept
