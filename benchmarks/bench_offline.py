@@ -66,7 +66,7 @@ def run(name: str, seed: int, *, config_kw: dict | None = None, **overrides):
 
 
 def bench_smoothing(seeds: list[int], out: dict) -> None:
-    print("\n== --smooth: RTS over the default tracker's tracks (its own adaptive process-noise level)")
+    print("\n== --smooth: RTS over the default tracker's tracks (its own model: the prior it reported for every step)")
     causal, smooth = [], []
     for seed in seeds:
         s, c, sm, centre = run("swarm-50", seed)

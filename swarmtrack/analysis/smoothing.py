@@ -26,9 +26,9 @@ level, the acceleration input and its error, and for a track one camera alone up
 line-of-sight noise of an unseen manoeuvre, ``tracker.prediction``), and the smoother takes
 ``x_{k+1|k}``, ``P_{k+1|k}`` from there (:func:`tracker.smoother.rts_smooth_segments`). A
 step whose reported prior cannot have come from the row before by the constant-velocity
-transition (``tracker.smoother.follows_prediction``: an input-shaped mean offset, a positive
-semi-definite added noise) is a restart nobody flagged: the span is cut there and one warning
-says so.
+transition (``tracker.smoother.follows_prediction``: an input-shaped mean offset, an added
+noise positive semi-definite within a tolerance) is a restart nobody flagged: the span is cut
+there and one warning says so.
 
 For results that carry no prior (hand-made, or from an older tracker) the smoother rebuilds
 the step from what the results show: the level the tracker predicted with
