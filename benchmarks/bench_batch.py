@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import resource
 import shutil
 import statistics
@@ -50,6 +51,7 @@ from swarmtrack.io.table import FMT_COV, FMT_METRE, FMT_TIME, format_rows  # noq
 
 #: the subprocesses run this checkout's code (and so do the workers they start)
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+NEGATIVE_ZERO = re.compile(r"(^|,)-0\.000000(?=,|$)", re.MULTILINE)
 TARGET_SPEEDUP = 1.7
 TARGET_SIZE_SHARE = 0.40
 TARGET_QUERY_S = 1.0
@@ -213,8 +215,10 @@ def archive_bytes(archive: Path) -> int:
     return sum(p.stat().st_size for p in archive.rglob("*") if p.is_file())
 
 
-def check_tracks_csv(folder: Path, archive: Path, work: Path) -> bool:
-    """Flight 0 tracked by ``swarmtrack track``: its tracks.csv equals the one rebuilt from the archive."""
+def check_tracks_csv(folder: Path, archive: Path, work: Path) -> dict:
+    """Flight 0 tracked by ``swarmtrack track`` against its tracks.csv rebuilt from the archive:
+    byte-identical, and identical once ``-0.000000`` reads ``0.000000`` (a DECIMAL column has no
+    negative zero: a value in (-5e-7, 0) that tracks.csv writes as -0.000000 comes back as 0)."""
     out = work / "tracks-flight0.csv"
     cmd = ["track", "--rig", str(folder / "rig.json"), "--detections", str(folder / "detections.csv")]
     subprocess.run(
@@ -224,7 +228,14 @@ def check_tracks_csv(folder: Path, archive: Path, work: Path) -> bool:
         cwd=ROOT,
         env=ENV,
     )
-    return out.read_text() == tracks_csv_text(archive, folder.name)
+    written, rebuilt = out.read_text(), tracks_csv_text(archive, folder.name)
+    unsigned = NEGATIVE_ZERO.sub(r"\g<1>0.000000", written)
+    return {
+        "bytes_identical": written == rebuilt,
+        "identical_but_negative_zeros": unsigned == rebuilt,
+        "negative_zero_cells": len(NEGATIVE_ZERO.findall(written)),
+        "rows": written.count("\n") - 1,
+    }
 
 
 def time_queries(archive: Path, repeats: int) -> dict[str, dict]:
@@ -310,7 +321,8 @@ def main() -> int:
     held = csv_bytes(sized, names, work)
     size = archive_bytes(sized)
     inputs = sum((f / n).stat().st_size for f in timed for n in ("detections.csv", "truth.csv")) * args.copies
-    csv_ok = check_tracks_csv(folders[0], work / "dask", work)
+    csv_check = check_tracks_csv(folders[0], work / "dask", work)
+    csv_ok = csv_check["identical_but_negative_zeros"]
     queries = time_queries(sized, args.repeats)
     worst_query = max(q["median_s"] for k, q in queries.items() if not k.startswith("cli"))
     print(
@@ -337,18 +349,20 @@ def main() -> int:
         f"archive {size / 1e6:.1f} MB against the CSVs it holds {sum(held.values()) / 1e6:.1f} MB "
         f"({', '.join(f'{k} {v / 1e6:.1f} MB' for k, v in held.items())}): {100 * share:.1f} % "
         f"(target <= {100 * TARGET_SIZE_SHARE:.0f} %); input CSVs (detections, truth) {inputs / 1e6:.1f} MB; "
-        f"tracks.csv rebuilt from the archive equals swarmtrack track's: {csv_ok}"
+        f"tracks.csv rebuilt from the archive equals swarmtrack track's: bytes {csv_check['bytes_identical']}, "
+        f"values {csv_ok} ({csv_check['negative_zero_cells']} cells of -0.000000 in {csv_check['rows']} rows)"
     )
     for label, q in queries.items():
         print(f"query: {label}: median {q['median_s'] * 1e3:.0f} ms" + (f" ({q['rows']} rows)" if "rows" in q else ""))
     print(f"slowest query median {worst_query * 1e3:.0f} ms (target <= {TARGET_QUERY_S * 1e3:.0f} ms)")
     figures = {
         "benchmark": "bench_batch", "quick": False, "provenance": started,
+        "serial": serial, "dask": dask, "dask_with_profiler": profiled, "cpu_bound_speedup": cpu_bound,
         "flights_timed": len(timed), "flights_sized": len(names), "copies": args.copies, "duration_s": args.duration,
         "drones": args.drones, "workers": args.workers, "serial_s": serial_s, "dask_s": dask_s,
         "serial_cpu_s": serial_cpu, "dask_cpu_s": dask_cpu, "speedup": speedup, "identical": same, "load_avg_end": list(load),
         "archive_bytes": size, "csv_bytes": held, "size_share": share, "input_csv_bytes": inputs,
-        "tracks_csv_identical": csv_ok, "queries": queries,
+        "tracks_csv_identical": csv_ok, "tracks_csv_check": csv_check, "queries": queries,
     }  # fmt: skip
     if args.json:
         write_json_atomic(args.json, figures)
