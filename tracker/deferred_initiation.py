@@ -87,7 +87,7 @@ class PairHypotheses(Role):
             self._gate_view(k, pooled_px)
         both = (self.current >= 0).all(axis=1)
         self.misses = self.misses + (~both)
-        for a, b in {(int(a), int(b)) for a, b in self.views[both]}:
+        for a, b in np.unique(self.views[both], axis=0).tolist():  # rows of different pairs are disjoint
             rows = np.flatnonzero(both & (self.views[:, 0] == a) & (self.views[:, 1] == b))
             z = np.concatenate([pooled_px[a][self.current[rows, 0]], pooled_px[b][self.current[rows, 1]]], axis=1)
             s2 = self._camnoise.sigma2

@@ -11,6 +11,8 @@ velocity prior.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -393,15 +395,23 @@ class Initiator(Role):
         )
         tree = cKDTree(tr.x[:, :3])
         out = np.zeros(K, bool)
-        for k, near in enumerate(tree.query_ball_point(positions, spread)):
-            if not near:
-                continue
-            near = np.asarray(near)
-            diff = tr.x[near, :3] - positions[k]
-            S = P_pos[near] + covariances[k]
-            d2 = np.einsum("ni,ni->n", diff, np.linalg.solve(S, diff[..., None])[..., 0])
-            out[k] = bool(np.any(d2 < self._gate3))
+        cand, near = flat_neighbours(tree.query_ball_point(positions, spread))
+        if near.size == 0:
+            return out
+        # one batched solve over every (candidate, nearby track) pair: the same LAPACK
+        # solve per matrix as a call per candidate, without the per-call overhead
+        diff = tr.x[near, :3] - positions[cand]
+        S = P_pos[near] + covariances[cand]
+        d2 = np.einsum("ni,ni->n", diff, np.linalg.solve(S, diff[..., None])[..., 0])
+        out[cand[d2 < self._gate3]] = True
         return out
+
+
+def flat_neighbours(lists) -> tuple[np.ndarray, np.ndarray]:
+    """``cKDTree.query_ball_point``'s per-query lists as flat (query, neighbour) index pairs."""
+    counts = np.fromiter(map(len, lists), dtype=np.intp, count=len(lists))
+    near = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.intp, count=int(counts.sum()))
+    return np.repeat(np.arange(len(lists)), counts), near
 
 
 def owner_of(idx: np.ndarray, owner_col: np.ndarray, assigned_col: np.ndarray) -> np.ndarray:

@@ -9,8 +9,6 @@ of the covariances, with slacks in metres from accelerations and seconds.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from tracker import kalman
@@ -139,32 +137,37 @@ class Reacquirer(Role):
         cand = true_indices(old)
         if cand.size == 0:
             return {}, np.zeros(0, np.int64)
-        ri, ci, cost = [], [], []
-        for c in cand.tolist():
-            v = int(np.log2(views[c]))
+        # every (candidate, new row) pair at once, one camera at a time; pairs in candidate
+        # order, then row order, as the matcher expects them
+        d2 = np.empty((cand.size, rows.size))
+        ok = np.zeros((cand.size, rows.size), bool)
+        cam_of = np.log2(views[cand]).astype(np.int64)  # one bit set: exact
+        pos_new, P_new = tr.x[rows, :3], tr.P[rows, :3, :3]
+        for v in np.unique(cam_of).tolist():
+            sel = true_indices(cam_of == v)
+            cs = cand[sel]
             cam = self._cameras[v]
-            uv_old, J_old, _ = cam.project_ideal_jacobian(tr.x[c : c + 1, :3])
-            uv_new, J_new, _ = cam.project_ideal_jacobian(tr.x[rows, :3])
-            S = J_new @ (tr.P[rows, :3, :3] + tr.P[c, :3, :3][None]) @ J_new.swapaxes(1, 2) + np.eye(2) * (
+            uv_old, _, _ = cam.project_ideal_jacobian(tr.x[cs, :3])
+            uv_new, J_new, _ = cam.project_ideal_jacobian(pos_new)
+            S = J_new[None] @ (P_new[None] + tr.P[cs, None, :3, :3]) @ J_new.swapaxes(1, 2)[None] + np.eye(2) * (
                 2.0 * self._camnoise.sigma2[v]
-            )
-            d = uv_new - uv_old
-            d2 = np.einsum("ki,kij,kj->k", d, np.linalg.inv(S), d)
+            )  # (C_v, R, 2, 2)
+            d = uv_new[None] - uv_old[:, None]
+            d2[sel] = np.einsum("cki,ckij,ckj->ck", d, np.linalg.inv(S), d)
             centre = self._camera_centres[v]
-            along = np.linalg.norm(tr.x[rows, :3] - centre, axis=1) - np.linalg.norm(tr.x[c, :3] - centre)
-            reach = 0.5 * self.config.manoeuvre_accel_mps2 * span[c] ** 2 + 3.0 * math.sqrt(
-                float(np.trace(tr.P[c, :3, :3]))
+            along = (
+                np.linalg.norm(pos_new - centre, axis=1)[None] - np.linalg.norm(tr.x[cs, :3] - centre, axis=1)[:, None]
+            )
+            reach = 0.5 * self.config.manoeuvre_accel_mps2 * span[cs] ** 2 + 3.0 * np.sqrt(
+                np.trace(tr.P[cs, :3, :3], axis1=1, axis2=2)
             )
             # a new track without a view in the old track's camera cannot be another drone that
             # camera sees on the same ray (it would hold its own detection there): the stale
             # range may then be off by any amount
             elsewhere = (tr.last_views[rows] & (1 << v)) == 0
-            ok = (d2 < self._gate2) & ((np.abs(along) <= reach) | elsewhere)
-            for k in true_indices(ok).tolist():
-                ri.append(k)
-                ci.append(c)
-                cost.append(d2[k])
-        if not ri:
+            ok[sel] = (d2[sel] < self._gate2) & ((np.abs(along) <= reach[:, None]) | elsewhere[None])
+        pc, ri = ok.nonzero()
+        if ri.size == 0:
             return {}, np.zeros(0, np.int64)
-        mr, mc = assign(np.asarray(ri), np.asarray(ci), np.asarray(cost), miss_cost=self._gate2)
+        mr, mc = assign(ri, cand[pc], d2[pc, ri], miss_cost=self._gate2)
         return {int(rows[a]): int(tr.ids[b]) for a, b in zip(mr, mc)}, np.asarray(mc, np.int64)
