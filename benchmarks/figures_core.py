@@ -132,15 +132,19 @@ def occlusion_rows(doc: dict[str, Any]) -> Iterator[Row]:
 def speed_rows(doc: dict[str, Any]) -> Iterator[Row]:
     runs = [r for r in doc.get("speed", []) if r["motion"] == "cv"]
     target = " / ".join(f"{SPEED_TARGETS[n]:g}" for n in sorted(SPEED_TARGETS))
-    case = "tracker core, one core, 10 / 100 / 1000 drones (`MultiDroneTracker.step`, best of 10 / 10 / 5 runs)"
+    case = (
+        "tracker core, one core, 10 / 100 / 1000 drones (`MultiDroneTracker.step` on frames in memory; the 1000:"
+        " `lightshow-1000` with the show's range band)"
+    )
     if not runs:
         yield _not_run(case, f"≥ {target} frames/s", "speed")
         return
     by_n = {r["drones"]: r for r in runs}
     imm = {r["drones"]: r for r in doc.get("speed", []) if r["motion"] == "imm"}
     imm_text = f"; `--motion imm` {each([imm[n]['frames_per_s'] for n in sorted(imm)], '.0f')}" if imm else ""
+    repeats = " / ".join(str(by_n[n]["repeats"]) for n in sorted(by_n))
     yield Row(
-        case,
+        f"{case}, best of {repeats} runs",
         f"≥ {target} frames/s",
         each([by_n[n]["frames_per_s"] for n in sorted(by_n)], ".0f") + imm_text,
         all(r["frames_per_s"] >= SPEED_TARGETS[r["drones"]] for r in runs),

@@ -66,7 +66,7 @@ def random_table(doc: dict[str, Any]) -> str:
         [
             "MOTA",
             *cell("mota", "oracle_mota", ".3f"),
-            f"median ≥ {MOTA_MEDIAN:g}, p10 ≥ {MOTA_P10:g}",
+            f"median ≥ {MOTA_MEDIAN:.2f}, p10 ≥ {MOTA_P10:.2f}",
             verdict(mota_ok) + f" (oracle: {verdict(oracle_ok)})",
         ],
         ["IDF1", *cell("idf1", "oracle_idf1", ".3f"), "", ""],

@@ -72,14 +72,16 @@ def run_line(doc: dict[str, Any]) -> str:
         return "No provenance recorded in the results file."
     git = prov.get("git", {})
     commit = git.get("commit", "")[:7] or "unknown"
-    dirty = " plus uncommitted changes" if git.get("dirty_files") else ""
+    files = git.get("dirty_files") or []
+    shown = ", ".join(f"`{f}`" for f in files[:4]) + (f" and {len(files) - 4} more" if len(files) > 4 else "")
+    dirty = f" plus uncommitted changes in {shown}" if files else ""
     machine = prov.get("machine", {})
     load = machine.get("load_average_1_5_15")
     load_text = f", load average {load[0]:.1f} at the start" if load else ""
     cpus = machine.get("usable_cpus") or machine.get("cpu_count")
     return (
         f"Run: `{prov.get('command', '?')}` at commit {commit}{dirty}, {prov.get('date_utc', '?')}, "
-        f"on {cpus} CPU cores ({machine.get('cpu', '?')}){load_text}."
+        f"on {cpus} usable CPU{'' if cpus == 1 else 's'} ({machine.get('cpu', '?')}){load_text}."
     )
 
 
