@@ -43,9 +43,12 @@ def connect(root: str | Path, *, threads: int | None = None) -> Any:
         files = store.committed_files(table)
         if files and store.where.local is not None:
             pattern = _sql_string(str(store.where.local / "flight=*" / f"{table}.parquet"))
+            # summary rows gain fields over versions (cpu_s, ...) and a rerun keeps the rows of
+            # skipped flights: match their columns by name (one small footer per flight)
+            union = ", union_by_name = true" if table == "summary" else ""
             con.execute(
                 f"CREATE VIEW {view} AS SELECT * FROM read_parquet({pattern}, hive_partitioning = true, "
-                "hive_types = {'flight': VARCHAR})"
+                "hive_types = {'flight': VARCHAR}" + union + ")"
             )
         elif files:
             con.register(f"_dataset_{view}", _dataset(store, [path for _, path in files], schema()))

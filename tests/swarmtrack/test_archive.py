@@ -145,3 +145,16 @@ def test_a_missing_extra_is_one_line_naming_it() -> None:
         InputError, match=r"needs the optional package 'no_such_lib_17'.*pip install 'swarmtrack\[batch\]'"
     ):
         require("no_such_lib_17")
+
+
+def test_summaries_of_an_older_writer_without_later_fields_still_query(archive: Path, tmp_path: Path) -> None:
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    old = tmp_path / "archive"
+    shutil.copytree(archive, old)
+    path = layout.table_path(old, "a", "summary")  # as written before the summary had cpu_s
+    pq.write_table(pq.read_table(path).drop_columns(["cpu_s"]), path)
+    _, rows = run_query(old, "SELECT flight, cpu_s IS NULL, status FROM flights ORDER BY flight")
+    assert rows == [("007", False, "ok"), ("a", True, "ok"), ("b", False, "ok"), ("bad", False, "failed")]
