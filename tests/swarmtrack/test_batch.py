@@ -219,7 +219,10 @@ def _busy_worker_pid(client) -> int | None:
 
 
 @pytest.mark.slow
-def test_worker_processes_match_serial_and_a_killed_worker_loses_no_finished_flight(tmp_path: Path) -> None:
+@pytest.mark.parametrize("as_url", [False, True], ids=["path", "file-url"])
+def test_worker_processes_match_serial_and_a_killed_worker_loses_no_finished_flight(
+    tmp_path: Path, as_url: bool
+) -> None:
     import dask
     from distributed import Client, LocalCluster
 
@@ -242,13 +245,14 @@ def test_worker_processes_match_serial_and_a_killed_worker_loses_no_finished_fli
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):  # a lost task is not retried
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
             with Client(cluster) as client:
-                outcomes = run_batch(specs, _job(), archive, client=client, on_outcome=kill_one_worker)
+                where = archive.as_uri() if as_url else archive  # file://: the same folder renames
+                outcomes = run_batch(specs, _job(), where, client=client, on_outcome=kill_one_worker)
     assert killed, "no worker was busy when the first flight finished"
     lost = [o for o in outcomes if o.status == "failed"]
     assert len(lost) >= 1 and all("worker lost" in o.error for o in lost)
     for flight in finished_before_kill:  # finished flights are whole and the same as serial
         assert _tracks(archive, flight).equals(_tracks(tmp_path / "serial", flight))
-    rerun = run_batch(specs, _job(), archive, scheduler="serial")
+    rerun = run_batch(specs, _job(), where, scheduler="serial")
     by_flight = {o.flight: o.status for o in rerun}
     assert all(by_flight[o.flight] == "ok" for o in lost)
     assert all(by_flight[f] == "skipped" for f in finished_before_kill)
