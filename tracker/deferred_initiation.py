@@ -87,7 +87,7 @@ class PairHypotheses(Role):
             self._gate_view(k, pooled_px)
         both = (self.current >= 0).all(axis=1)
         self.misses = self.misses + (~both)
-        for a, b in np.unique(self.views[both], axis=0).tolist():  # rows of different pairs are disjoint
+        for a, b in distinct_pairs(self.views[both]):  # rows of different pairs are disjoint
             rows = np.flatnonzero(both & (self.views[:, 0] == a) & (self.views[:, 1] == b))
             z = np.concatenate([pooled_px[a][self.current[rows, 0]], pooled_px[b][self.current[rows, 1]]], axis=1)
             s2 = self._camnoise.sigma2
@@ -107,7 +107,9 @@ class PairHypotheses(Role):
                     self.nis[rows[sized]] += cost
                     self.dof[rows[sized]] += 1.0
             self.updates[rows] += 1
-        bound = chi2.ppf(_CONSISTENCY_PROB, np.maximum(self.dof, 1.0))
+        # dof takes a few values (whole updates, size cues): the quantile once per value
+        dof, at = np.unique(np.maximum(self.dof, 1.0), return_inverse=True)
+        bound = chi2.ppf(_CONSISTENCY_PROB, dof)[at]
         speed2 = np.square(self.x[:, 3:]).sum(axis=1)
         keep = (self.misses <= _MAX_MISSES) & (self.nis <= bound) & (speed2 <= self.config.max_speed_mps**2)
         keep &= ~self._outscored(both)
@@ -268,3 +270,11 @@ def _counts_of(keys: np.ndarray, uniq: np.ndarray, counts: np.ndarray) -> np.nda
         return np.zeros(keys.size, np.int64)
     at = np.minimum(np.searchsorted(uniq, keys), uniq.size - 1)
     return np.where(uniq[at] == keys, counts[at], 0)
+
+
+def distinct_pairs(views: np.ndarray) -> list[tuple[int, int]]:
+    """The distinct rows ``(a, b)`` of a (K, 2) array of camera indices, in ascending order."""
+    if views.shape[0] == 0:
+        return []
+    keys = np.unique(views[:, 0] * (1 << 32) + views[:, 1])
+    return [(int(k >> 32), int(k & 0xFFFFFFFF)) for k in keys.tolist()]

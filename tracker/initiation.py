@@ -390,17 +390,23 @@ class Initiator(Role):
         if len(tr) == 0:
             return np.zeros(K, bool)
         P_pos = tr.P[:, :3, :3]
-        spread = np.sqrt(
-            self._gate3 * (np.trace(P_pos, axis1=1, axis2=2).max() + np.trace(covariances, axis1=1, axis2=2))
-        )
+        trace_near = np.trace(P_pos, axis1=1, axis2=2)
+        trace_cand = np.trace(covariances, axis1=1, axis2=2)
+        spread = np.sqrt(self._gate3 * (trace_near.max() + trace_cand))
         tree = cKDTree(tr.x[:, :3])
         out = np.zeros(K, bool)
         cand, near = flat_neighbours(tree.query_ball_point(positions, spread))
         if near.size == 0:
             return out
-        # one batched solve over every (candidate, nearby track) pair: the same LAPACK
-        # solve per matrix as a call per candidate, without the per-call overhead
+        # d² = Δ' S⁻¹ Δ >= |Δ|² / λ_max(S) >= |Δ|² / tr(S): a pair beyond twice that bound
+        # cannot gate (the factor 2 leaves room for round-off on a near-singular S)
         diff = tr.x[near, :3] - positions[cand]
+        trace_S = trace_near[near] + trace_cand[cand]
+        fits = np.einsum("ni,ni->n", diff, diff) <= 2.0 * self._gate3 * trace_S
+        if not fits.all():
+            cand, near, diff = cand[fits], near[fits], diff[fits]
+        # one batched solve over the remaining pairs: the same LAPACK solve per matrix as a
+        # call per candidate, without the per-call overhead
         S = P_pos[near] + covariances[cand]
         d2 = np.einsum("ni,ni->n", diff, np.linalg.solve(S, diff[..., None])[..., 0])
         out[cand[d2 < self._gate3]] = True
