@@ -57,7 +57,9 @@ class Reacquirer(Role):
         dt = t - self._st.dormant_state_s
         F = np.broadcast_to(np.eye(6), (len(dm), 6, 6)).copy()
         F[:, [0, 1, 2], [3, 4, 5]] = dt[:, None]
-        Q = np.stack([cv_process_noise(float(d), self._unseen_accel_mps2) for d in dt])
+        # retirements fall on frame times: one process-noise matrix per distinct gap
+        gaps, at = np.unique(dt, return_inverse=True)
+        Q = np.stack([cv_process_noise(float(d), self._unseen_accel_mps2) for d in gaps])[at]
         P_d = kalman.symmetrize(F @ dm.P @ F.swapaxes(1, 2) + Q)
         x_d = turning_means(dm.x, dm.turn_rate, dt)
         new = self._st.tracks.select(rows)
