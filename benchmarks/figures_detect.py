@@ -67,7 +67,12 @@ def rows(doc: dict[str, Any]) -> Iterator[Row]:
             f" auto`, motion cue) / one 640 px pass / full resolution, same run",
             f"default ≤ {SPEED_TARGET_MS:g} ms",
             f"{sp['default_ms']:.1f} / {num(plain, '.1f')} / {num(full, '.1f')} ms"
-            f" (load average {sp['load_average_1min']:.1f})",
+            + (
+                f" ({sp['default_ms'] / plain:.2f} × / 1 / {full / plain:.2f} × the 640 px pass)"
+                if plain and full
+                else ""
+            )
+            + f", load average {sp['load_average_1min']:.1f}",
             sp["default_ms"] <= SPEED_TARGET_MS,
         )
     if "letterbox" in doc:
