@@ -37,6 +37,7 @@ _FINITE_FIELDS = (
     "one_view_turn_tau_s",
     "swap_probe_age_s",
     "one_view_hold_s",
+    "reacquire_decouple_s",
 )
 
 
@@ -67,7 +68,11 @@ class TrackerConfig:
     max_coast_secs : a confirmed track with no update for longer is retired.
     tentative_max_coast_secs : same for tentative tracks.
     reacquire_secs : retired tracks stay re-acquirable (their ID handed to a new track that
-        starts where they are predicted) for this long.
+        starts where they are predicted) for this long (s; real flights leave every view for
+        several seconds).
+    reacquire_decouple_s : after this long unseen (s), a retired track's position and velocity
+        are gated separately (the constant-velocity link between their errors no longer holds
+        once the drone has turned or stopped out of view).
     min_range_m, max_range_m : admissible range of new tracks from the rig centre.
     iekf_iterations : relinearisations of the image-space update (1 = plain EKF).
     epipolar_gate_sigmas : leftover stereo pairs must lie within this many pixel sigmas
@@ -147,7 +152,8 @@ class TrackerConfig:
     confirm_window: int = 5
     max_coast_secs: float = 1.0
     tentative_max_coast_secs: float = 0.15
-    reacquire_secs: float = 5.0
+    reacquire_secs: float = 15.0
+    reacquire_decouple_s: float = 2.0
     reacquire_max_dist_m: float = math.inf
     min_range_m: float = 0.3
     max_range_m: float = 1000.0
@@ -244,6 +250,7 @@ class TrackerConfig:
         for name in (
             "tentative_max_coast_secs",
             "reacquire_secs",
+            "reacquire_decouple_s",
             "min_range_m",
             "size_ratio_sigma",
             "accel_tau_s",

@@ -76,6 +76,11 @@ class Reacquirer(Role):
         if a.size:
             diff = new.x[a] - x_d[b]
             S = new.P[a] + P_d[b]
+            # long unseen, a drone's turns and stops break the link between its position and
+            # velocity errors that the constant-velocity prediction assumes: two blocks gated apart
+            loose = dt[b] > self.config.reacquire_decouple_s
+            S[loose, :3, 3:] = 0.0
+            S[loose, 3:, :3] = 0.0
             d2[a, b] = np.einsum("ki,ki->k", diff, np.linalg.solve(S, diff[..., None])[..., 0])
         r, c = np.nonzero((d2 < self._gate6) & (dist < self.config.reacquire_max_dist_m))
         mr, mc = assign(r, c, d2[r, c], miss_cost=self._gate6)

@@ -268,7 +268,7 @@ def _add_tracker_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--confirm", type=_m_of_n, metavar="M/N", help="confirmation: M stereo hits in the first N frames (default 3/5)"
     )
-    g.add_argument("--reacquire", type=float, help="seconds a lost track stays re-acquirable (default 5)")
+    g.add_argument("--reacquire", type=float, help="seconds a lost track stays re-acquirable (default 15)")
     g.add_argument(
         "--drone-size",
         type=_pair,

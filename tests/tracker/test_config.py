@@ -25,7 +25,7 @@ BAD_VALUES = [
     ("confirm_window", 2), ("confirm_window", 33), ("confirm_window", 5.0),
     ("max_coast_secs", 0.0), ("max_coast_secs", -1.0), ("max_coast_secs", NAN),
     ("tentative_max_coast_secs", -0.1), ("tentative_max_coast_secs", NAN),
-    ("reacquire_secs", -1.0), ("reacquire_secs", NAN),
+    ("reacquire_secs", -1.0), ("reacquire_secs", NAN), ("reacquire_decouple_s", -1.0), ("reacquire_decouple_s", math.inf),
     ("reacquire_max_dist_m", 0.0), ("reacquire_max_dist_m", NAN),
     ("min_range_m", -0.5), ("min_range_m", NAN), ("min_range_m", 2000.0),
     ("max_range_m", 0.0), ("max_range_m", NAN), ("max_range_m", 0.2),
