@@ -207,7 +207,7 @@ def gate_pairs_mahalanobis(
         near = (np.abs(detections_px[None, :, 0] - predicted_px[:, None, 0]) <= r) & (
             np.abs(detections_px[None, :, 1] - predicted_px[:, None, 1]) <= r
         )
-        if row_group is not None:
+        if row_group is not None and col_group is not None:
             near &= row_group[:, None] == col_group[None, :]
         ti, di = near.nonzero()
     else:

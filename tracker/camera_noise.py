@@ -65,7 +65,7 @@ class CameraNoise(Role):
         var = None  # (N', C) per-track variances, when they differ from the cameras'
         m2 = self._st.assigned_m2
         if m2 is not None:
-            m2 = m2[:, cams] if whole else m2[np.ix_(rows, cams)]
+            m2 = m2[:, cams] if whole else m2[np.ix_(rows, np.asarray(cams))]
             if any_true(m2 > HUBER_K2):
                 var = huber_inflation(m2) * self.sigma2[cams]
         extra = (
@@ -73,7 +73,7 @@ class CameraNoise(Role):
             if self._st.merged_var is None
             else self._st.merged_var[:, cams]
             if whole
-            else self._st.merged_var[np.ix_(rows, cams)]
+            else self._st.merged_var[np.ix_(rows, np.asarray(cams))]
         )
         if extra is not None and any_true(extra > 0):
             var = (self.sigma2[cams] if var is None else var) + extra

@@ -43,6 +43,7 @@ class TrackerContext:
         self.projector = RigProjector(self.cameras)
         self.camera_centres = np.stack([c.center_world for c in self.cameras])  # (V, 3) m
         # a drone nobody sees may manoeuvre: its re-acquisition gate grows at this level (m/s²)
+        assert cfg.accel_std_mps2 is not None  # TrackerConfig.__post_init__ sets the motion model's default
         self.unseen_accel_mps2 = max(cfg.accel_std_mps2, cfg.one_view_accel_mps2)
         self.matcher = LeftoverMatcher(
             self.cameras,

@@ -32,14 +32,14 @@ class Associator(Role):
         super().__init__(ctx, state)
         self._camnoise = camera_noise
 
-    def associate(self, views) -> tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
+    def associate(self, views) -> tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]]:
         """(N, V) index of the detection each track got from each view (-1: none), and the
         predicted ideal pixels, Jacobians, in-image flags and depths (m)
         ``{view: ((N, 2), (N, 2, 3), (N,), (N,))}``."""
         tr = self._st.tracks
         N = len(tr)
         track_dets = filled((N, len(self._cameras)), -1, dtype=np.int64)
-        projections: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        projections: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._st.merged_var = None
         self._st.assigned_m2 = None
         self._st.noise_obs = None

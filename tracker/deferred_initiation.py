@@ -20,6 +20,8 @@ partner each way) start tracks at once, as before. Units: m, m/s, px, s.
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 from scipy.stats import chi2
 
@@ -85,11 +87,13 @@ class PairHypotheses(Role):
         self.current = np.full((H, 2), -1, np.int64)
         for k in range(2):
             self._gate_view(k, pooled_px)
-        both = (self.current >= 0).all(axis=1)
+        both = cast(np.ndarray, (self.current >= 0).all(axis=1))  # (H,): numpy's stubs allow a scalar
         self.misses = self.misses + (~both)
         for a, b in distinct_pairs(self.views[both]):  # rows of different pairs are disjoint
             rows = np.flatnonzero(both & (self.views[:, 0] == a) & (self.views[:, 1] == b))
-            z = np.concatenate([pooled_px[a][self.current[rows, 0]], pooled_px[b][self.current[rows, 1]]], axis=1)
+            px_a, px_b = pooled_px[a], pooled_px[b]
+            assert px_a is not None and px_b is not None  # both views gated a detection (_gate_view)
+            z = np.concatenate([px_a[self.current[rows, 0]], px_b[self.current[rows, 1]]], axis=1)
             s2 = self._camnoise.sigma2
             R = np.diag([s2[a], s2[a], s2[b], s2[b]])
             measure = stacked_projection([self._cameras[a], self._cameras[b]])
@@ -99,8 +103,9 @@ class PairHypotheses(Role):
             self.x[rows], self.P[rows] = x, P
             self.nis[rows] += nis
             self.dof[rows] += 4.0
-            if pooled_sizes is not None and pooled_sizes[a] is not None and pooled_sizes[b] is not None:
-                sa, sb = pooled_sizes[a][self.current[rows, 0]], pooled_sizes[b][self.current[rows, 1]]
+            size_a, size_b = (None, None) if pooled_sizes is None else (pooled_sizes[a], pooled_sizes[b])
+            if size_a is not None and size_b is not None:
+                sa, sb = size_a[self.current[rows, 0]], size_b[self.current[rows, 1]]
                 sized = (sa > 0) & (sb > 0)
                 if sized.any():
                     cost = self._matcher.size_cost_at(x[sized, :3], a, b, sa[sized], sb[sized])
@@ -194,7 +199,7 @@ class PairHypotheses(Role):
                 out[v][self.current[got & (self.views[:, k] == v), k]] = True
         return out
 
-    def ripe(self) -> np.ndarray:
+    def ripe(self) -> dict[str, np.ndarray]:
         """Rows to start tracks from now, one per detection, and remove them and every
         hypothesis sharing a detection with them from the pool; returns those rows' data
         (x, P, views, current, updates, born_s) as a dict."""
@@ -209,7 +214,7 @@ class PairHypotheses(Role):
         }
         if H == 0:
             return empty
-        both = (self.current >= 0).all(axis=1)
+        both = cast(np.ndarray, (self.current >= 0).all(axis=1))  # (H,): numpy's stubs allow a scalar
         ready = both & (self.updates >= _RIPE_UPDATES)
         if not ready.any():
             return empty

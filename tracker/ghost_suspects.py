@@ -74,11 +74,13 @@ class GhostSuspects(Role):
         size_rows = None  # post-lifecycle rows the box-size evidence flagged
         score = self._st.pre_swap
         delivered = [(v, dets, ideal) for v, dets, ideal in views if len(dets)]
-        has_free = has_young = has_sizes = False
+        has_young: bool | np.bool = False
+        has_free = has_sizes = False
         # Crossed pairings are made when tracks are born, and caught within a few frames of
         # confirmation: only young confirmed tracks are probed (tentative ones are mostly
         # clutter, and die or confirm soon), so a settled swarm pays nothing here.
         confirmed = self._st.pre_status == CONFIRMED
+        assert self._st.time is not None  # set by the frame's clock before any role runs
         young = self._st.time - self._st.pre_born_s <= self.config.swap_probe_age_s
         young_rows = young & confirmed
         off_line = np.zeros(N, bool)

@@ -12,6 +12,7 @@ velocity prior.
 from __future__ import annotations
 
 import itertools
+from typing import cast
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -76,7 +77,7 @@ class Initiator(Role):
             if contested[v] is not None and any_true(hit):
                 owners[hit, v] = contested[v][det[hit, v]]
         n_views = (det >= 0).sum(axis=1)
-        for k in true_indices((owners >= 0).any(axis=1)):
+        for k in true_indices(cast(np.ndarray, (owners >= 0).any(axis=1))):  # (n,): the stubs allow a scalar
             for r in np.unique(owners[k][owners[k] >= 0]):
                 if point_fits(self._st.tracks, self._gate3, int(r), cand.positions_world[k], cand.covariances[k]):
                     owners[k][owners[k] == r] = -2  # the holder's own drone: not a replacement
@@ -191,7 +192,8 @@ class Initiator(Role):
                 used[v][ripe["current"][ripe["views"][:, k] == v, k]] = True
         if active:
             for a, b, F in self._matcher.pairs:
-                if pooled_px[a] is None or pooled_px[b] is None:
+                px_a, px_b = pooled_px[a], pooled_px[b]
+                if px_a is None or px_b is None:
                     continue
                 free_a = np.flatnonzero(~used[a] & (contested[a] < 0 if contested[a] is not None else True))
                 free_b = np.flatnonzero(~used[b] & (contested[b] < 0 if contested[b] is not None else True))
@@ -205,9 +207,7 @@ class Initiator(Role):
                     continue
                 ia, ib = leftovers[a][free_a], leftovers[b][free_b]
                 sa, sb = np.sqrt(sizes[a][ia].prod(axis=1)), np.sqrt(sizes[b][ib].prod(axis=1))
-                ra, rb, _, cost = self._matcher.candidate_pairs(
-                    a, b, F, pooled_px[a][free_a], pooled_px[b][free_b], sa, sb
-                )
+                ra, rb, _, cost = self._matcher.candidate_pairs(a, b, F, px_a[free_a], px_b[free_b], sa, sb)
                 if ra.size == 0:
                     continue
                 na, nb = np.bincount(ra, minlength=free_a.size), np.bincount(rb, minlength=free_b.size)
@@ -219,7 +219,7 @@ class Initiator(Role):
                 # every pair of a detection in an ambiguous pair competes
                 ambiguous |= np.isin(ra, ra[ambiguous]) | np.isin(rb, rb[ambiguous])
                 ra, rb, cost = ra[ambiguous], rb[ambiguous], cost[ambiguous]
-                X, cov = self._matcher.triangulate_pairs(a, b, pooled_px[a][free_a[ra]], pooled_px[b][free_b[rb]])
+                X, cov = self._matcher.triangulate_pairs(a, b, px_a[free_a[ra]], px_b[free_b[rb]])
                 ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(cov), axis=(1, 2))
                 hyp.add(t, a, b, X[ok], cov[ok], free_a[ra[ok]], free_b[rb[ok]], cost[ok])
                 used[a][free_a[ra]] = True

@@ -88,7 +88,7 @@ class ManoeuvreEstimator(Role):
             dP = pre - post
             noise = np.maximum(dP[0] + dP[2] + dP[3], 0.0) * ((((1.0 - lam) / dt) ** 2) * fed)
             if turn:
-                fade = math.exp(-dt / cfg.turn_tau_s)
+                fade: float | np.ndarray = math.exp(-dt / cfg.turn_tau_s)
                 # h from the predicted velocity (the updated one holds this very correction); its
                 # error makes ω h err by ω (ẑ × δv): that covariance, ω² R₉₀ P⁻_vv R₉₀', adds to
                 # the sample's (errors in variables), or a poorly known range velocity would
@@ -128,6 +128,7 @@ class ManoeuvreEstimator(Role):
         else:
             self._st.tracks = tr.with_(accel_mps2=m.T, accel_var=var, accel_in_mps2=a_in, accel_in_var=a_var)
         # (a track without a stereo update this frame keeps its level: see adapt_process_noise)
+        assert cfg.accel_std_mps2 is not None  # TrackerConfig.__post_init__ sets the motion model's default
         return np.sqrt(1.0 + (cfg.accel_level_gain / cfg.accel_std_mps2**2) * power)
 
     def adapt_process_noise(
@@ -160,7 +161,7 @@ class ManoeuvreEstimator(Role):
         every = rows.size == len(self._st.tracks)  # (then ``missed`` is None: every track was updated)
         q = self._st.tracks.q_scale if every else self._st.tracks.q_scale[rows]
         q = np.where(hot, np.minimum(q * 1.5, cfg.adaptive_max_scale), np.maximum(q * 0.95, 1.0))
-        if raised:
+        if raised and q_floor is not None:
             q = np.minimum(np.maximum(q, q_floor), cfg.adaptive_max_scale)
         if not every:
             q_rows, q = q, self._st.tracks.q_scale.copy()

@@ -128,6 +128,7 @@ class Predictor(Role):
     def _predict_imm(self, tracks: TrackTable, dt: float) -> TrackTable:
         """IMM interaction + per-model prediction; ``x``/``P`` become the combined prediction
         weighted by the predicted mode probabilities, which ``mode_probs`` now holds."""
+        assert self._imm is not None  # motion="imm"
         M = imm.mode_transition_matrix(dt, self._imm.mean_sojourn_secs)
         x0, P0, cbar = imm.mix(tracks.model_x, tracks.model_P, tracks.mode_probs, M)
         mx, mP = imm.predict(x0, P0, *imm.imm_models(dt, self._imm))

@@ -37,7 +37,7 @@ class Reacquirer(Role):
         if not self._st.heir_of or rows.size == 0:
             return {}
         dm_ids = self._st.dormant.ids
-        out = {}
+        out: dict[int, int] = {}
         for r in rows:
             old = self._st.heir_of.pop(int(self._st.tracks.ids[r]), None)
             if old is not None and any_true(dm_ids == old) and old not in out.values():
@@ -127,6 +127,7 @@ class Reacquirer(Role):
         if rows.size == 0:
             return {}, np.zeros(0, np.int64)
         views = tr.last_views
+        assert self._st.time is not None  # set by the frame's clock before any role runs
         span = one_view_span(tr, self._st.time)
         old = (
             (tr.status != TENTATIVE)

@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 
 
-def any_true(mask: np.ndarray) -> bool:
+def any_true(mask: np.ndarray) -> np.bool:
     return np.count_nonzero(mask) > 0
 
 
-def all_true(mask: np.ndarray) -> bool:
+def all_true(mask: np.ndarray) -> np.bool:
     return np.count_nonzero(mask) == mask.size
 
 

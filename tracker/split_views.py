@@ -143,6 +143,7 @@ class SplitViewRepair(Role):
         # the rarest condition first: most frames end here. A raised manoeuvre level says the
         # range may have drifted; soon after the loss only (a long one-view stretch's stale range
         # is ``tracker.reacquisition``'s case)
+        assert self._st.time is not None  # set by the frame's clock before any role runs
         span = one_view_span(tr, self._st.time)  # since a second camera last updated it (s)
         lone = (
             (tr.q_scale > _RESTORE_MANOEUVRE * self.config.adaptive_max_scale)

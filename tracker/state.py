@@ -39,16 +39,17 @@ class TrackerState:
     recent_births: tuple = field(default_factory=lambda: (np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0)))
     alive_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # pre-lifecycle rows kept
     # --- this frame's, set by one role for the next ones
-    delivered: np.ndarray | None = None  # (V,) cameras with an image
+    delivered: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (V,) cameras with an image
     view_shift: np.ndarray | None = None  # (V,) median exposure time minus frame time (s), None: none
     det_shift: dict[int, np.ndarray] = field(default_factory=dict)  # view -> (n,) per-detection offsets (s)
     assigned_m2: np.ndarray | None = None  # (N, V) Mahalanobis² of each assigned detection
     noise_obs: tuple | None = None  # (rows, views, innovations, A) for the pixel-noise estimate
     merged_var: np.ndarray | None = None  # (N, V) extra pixel variance of possibly merged blobs
-    pre_streak: np.ndarray | None = None  # columns of the tracks as they were before the lifecycle
-    pre_status: np.ndarray | None = None
-    pre_swap: np.ndarray | None = None
-    pre_born_s: np.ndarray | None = None
+    # columns of the tracks as they were before the lifecycle
+    pre_streak: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    pre_status: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    pre_swap: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    pre_born_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def one_view_span(tracks: TrackTable, t: float) -> np.ndarray:

@@ -29,6 +29,7 @@ them with the leftovers if that explains more (Hungarian over the pooled detecti
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import cast
 
 import numpy as np
 
@@ -83,7 +84,7 @@ def swap_log_likelihood(
     d_ba = epipolar_distances(F, free_a, held_b).T ** 2 / s2  # (N, La): a free a with held b
     # Only rows with gated partners on both sides can swap: the admissibility checks
     # (a triangulation each) are asked about those alone.
-    both = (d_ab < gate2).any(axis=1) & (d_ba < gate2).any(axis=1)
+    both = cast(np.ndarray, (d_ab < gate2).any(axis=1) & (d_ba < gate2).any(axis=1))  # (N,): the stubs allow a scalar
     if not both.any():
         return llr, found
     j = _best_admissible(np.where(both[:, None], d_ab, np.inf), gate2, admissible_ab)
@@ -164,6 +165,7 @@ def crossed_tracks_log_likelihood(
     d_own = np.square(lines.own())  # every held pair's own cost at once
     gain = 0.5 * (d_own[n] + d_own[m] - d_pm[p, m] - d_mp)
     if size_cost is not None:
+        assert own_size_cost is not None, "own_size_cost is needed with size_cost"
         own = own_size_cost(np.concatenate([n, m]))  # only the gated pairs' rows
         gain = gain + 0.5 * (own[: n.size] + own[n.size :])  # the most the size cue can add
         maybe = gain > SWAP_DRIFT

@@ -10,6 +10,8 @@ keeps its range along that camera's ray as a consider parameter (``kalman.schmid
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from tracker import imm, kalman
@@ -46,7 +48,7 @@ class Updater(Role):
         rows = masks.nonzero()[0]
         if rows.size == 0:
             return nis, dof, masks
-        cams = got.any(axis=0).nonzero()[0].tolist()
+        cams = cast(np.ndarray, got.any(axis=0)).nonzero()[0].tolist()  # (V,): the stubs allow a scalar
         ideal_by_view = {v: ideal for v, _, ideal in views}
         every = rows.size == N  # all tracks got detections (the usual frame)
         # The CV filter updates every row: a track with nothing this frame has every entry
@@ -148,6 +150,7 @@ class Updater(Role):
         rows = true_indices(single)
         # (an isolated one-view frame teaches the EKF next to nothing false about the range: only
         # tracks one camera has held for ``consider_after_s`` are redone)
+        assert self._st.time is not None  # set by the frame's clock before any role runs
         rows = rows[seen_span(prior.view_seen_s[rows], self._st.time) >= self.config.consider_after_s]
         if rows.size == 0:
             return

@@ -90,7 +90,7 @@ class LeftoverMatcher:
             ia, ib = (~used[a]).nonzero()[0], (~used[b]).nonzero()[0]
             if ia.size == 0 or ib.size == 0:
                 continue
-            others = [(v, ideal_px[v][~used[v]]) for v in range(V) if v not in (a, b) and ideal_px[v] is not None]
+            others = [(v, p[~used[v]]) for v in range(V) if v not in (a, b) and (p := ideal_px[v]) is not None]
             idx = self._match_pair(
                 a,
                 b,
