@@ -222,7 +222,7 @@ def _camera(
     fx: float,
     fy: float,
     pp: tuple[float, float],
-    dist: Sequence[float],
+    dist: Sequence[float] | np.ndarray,
     position: np.ndarray,
     target: np.ndarray,
     up: np.ndarray,
@@ -234,7 +234,7 @@ def _camera(
     return Camera(name=name, width=w, height=h, K=K, dist=np.asarray(dist, float), R=R, t=-R @ position, fps=fps)
 
 
-def _lensed_camera(rng: np.random.Generator, draw_dist: Callable[[], np.ndarray], **kw) -> tuple[Camera, float]:  # type: ignore[no-untyped-def]
+def _lensed_camera(rng: np.random.Generator, draw_dist: Callable[[], np.ndarray], **kw) -> tuple[Camera, float]:
     """A camera whose distortion (``draw_dist()``) is redrawn until it is well behaved
     over the whole image (no fold-over, undistortion converges); zero after 50 tries."""
     for _ in range(50):
@@ -481,7 +481,7 @@ class _Space:
         return True
 
 
-def _space_for(rig: Rig, **kw) -> _Space:  # type: ignore[no-untyped-def]
+def _space_for(rig: Rig, **kw) -> _Space:
     rows = np.stack([c.R[2] for c in rig.cameras])
     offs = np.array([c.t[2] for c in rig.cameras])
     centres = np.stack([c.center_world for c in rig.cameras])
@@ -647,7 +647,7 @@ def _observe(world: _World) -> _Observed:
     cuts = np.cumsum([ticks.size, *(c.t_exp.size for c in world.clocks)])
     tick_idx = inv[: cuts[0]]
     frusta, pxs, depths = [], [], []
-    for c, (cam, clock) in enumerate(zip(world.info.rig.cameras, world.clocks)):
+    for c, cam in enumerate(world.info.rig.cameras):
         idx = inv[cuts[c] : cuts[c + 1]]
         pts = pos[:, idx].reshape(-1, 3)
         inside, px, z = _in_view(cam, world.info.r_max[c], pts)
@@ -735,7 +735,7 @@ def _assemble(
 def _stretches(views: np.ndarray, tick_hz: float) -> list[dict[str, object]]:
     """Runs of < 2 views per drone: drone, first and last tick time of the run (t0_s,
     t1_s), duration_s (ticks x tick period) and views (the most in the run: 0 or 1)."""
-    out = []
+    out: list[dict[str, object]] = []
     for i in range(views.shape[0]):
         for a, b in _runs(views[i] < 2):
             out.append(
@@ -885,7 +885,35 @@ def _band(value: object) -> tuple[float, float]:
 
 
 def _pick(value: object, drawn: float) -> float:
-    return drawn if value is None else float(value)  # type: ignore[arg-type]
+    return drawn if value is None else _resolved_number(value)
+
+
+def _resolved_number(value: object) -> float:
+    """A numeric setting of :func:`_resolve` (which checked it), as a float."""
+    if not isinstance(value, (int, float)):
+        raise TypeError(f"a resolved override must be a number, got {value!r}")
+    return float(value)
+
+
+def _resolved_int(value: object) -> int:
+    """An integer setting of :func:`_resolve` (which checked it)."""
+    if not isinstance(value, int):
+        raise TypeError(f"a resolved override must be an integer, got {value!r}")
+    return int(value)
+
+
+def _resolved_band(value: object) -> tuple[float, float]:
+    """A (min, max) setting of :func:`_resolve` (which checked it)."""
+    if not (isinstance(value, tuple) and len(value) == 2):
+        raise TypeError(f"a resolved band must be a pair, got {value!r}")
+    return _resolved_number(value[0]), _resolved_number(value[1])
+
+
+def _fps(camera: Camera) -> float:
+    """The frame rate (Hz) of one of this module's cameras (each is built with one)."""
+    if camera.fps is None:
+        raise ValueError(f"camera {camera.name!r} has no fps")
+    return float(camera.fps)
 
 
 # ============================================================================ random
@@ -987,6 +1015,7 @@ def _random_drone(
 ) -> tuple[str, Motion]:
     kind = str(rng.choice(_RANDOM_KINDS, p=_RANDOM_KIND_P))
     views = 2 if rng.random() < 0.85 else 1  # mostly start where two cameras see the drone
+    motion: Motion | None
     for _ in range(30):
         anchor = _anchor(rng, rig, info, space, views)
         if anchor is None:
@@ -1108,8 +1137,8 @@ def random_setup(seed: int, overrides: Mapping[str, object] | None = None) -> Ra
     points = bool(draw_rng.random() < 0.5)
     merge = float(draw_rng.uniform(2.0, 8.0))
     size_m = float(draw_rng.uniform(0.2, 1.2))
-    n_cam = int(v["n_cameras"]) if v["n_cameras"] is not None else n_cam  # type: ignore[call-overload]
-    n_drones = int(v["n_drones"]) if v["n_drones"] is not None else n_drones  # type: ignore[call-overload]
+    n_cam = _resolved_int(v["n_cameras"]) if v["n_cameras"] is not None else n_cam
+    n_drones = _resolved_int(v["n_drones"]) if v["n_drones"] is not None else n_drones
     points = bool(v["points"]) if v["points"] is not None else points
     merge = _pick(v["merge_px"], merge)
     size_m = _pick(v["drone_size_m"], size_m)
@@ -1133,11 +1162,12 @@ def random_setup(seed: int, overrides: Mapping[str, object] | None = None) -> Ra
     # the geometry follows the drawn noise, not an override of it: overriding a sensor setting
     # keeps the flight (the same flight at another noise level)
     sigma_max = max(drawn_sigmas[:n_cam])
-    info, b_max, volume, distance, _ = _random_rig(rig_rng, n_cam, v["fps"], size_m, sigma_max)  # type: ignore[arg-type]
+    fps = None if v["fps"] is None else _resolved_number(v["fps"])
+    info, b_max, volume, distance, _ = _random_rig(rig_rng, n_cam, fps, size_m, sigma_max)
     rig = info.rig
     z_far = min(_far_range_m(float(min(c.focal_px for c in rig.cameras)), b_max, sigma_max), 1.6 * distance)
     band = (
-        v["range_m"]
+        _resolved_band(v["range_m"])
         if v["range_m"] is not None
         else (max(0.5 * distance, 1.0), max(z_far, 0.6 * distance + 1.0, 1.2 * distance))
     )
@@ -1152,12 +1182,12 @@ def random_setup(seed: int, overrides: Mapping[str, object] | None = None) -> Ra
         points,
         merge,
         size_m,
-        float(v["duration_s"]),
+        _resolved_number(v["duration_s"]),
         (float(band[0]), float(band[1])),
         volume,
         distance,
         b_max,
-    )  # type: ignore[arg-type, index]
+    )
 
 
 def build_random(seed: int, overrides: Mapping[str, object]) -> tuple[Rig, TruthTable, DetectionTable, dict]:
@@ -1193,12 +1223,11 @@ def build_random(seed: int, overrides: Mapping[str, object]) -> tuple[Rig, Truth
     view_half_width = distance * 0.5 * min(c.width / c.K[0, 0] for c in rig.cameras)  # (m) at the volume centre
     half_width = 0.4 * view_half_width  # drones steer back towards the centre beyond this
     v_max = float(np.clip(min(0.25 * distance, 0.25 * view_half_width), 0.5, 20.0))  # >= ~8 s to cross the view
-    tick_hz = max(float(c.fps) for c in rig.cameras)  # type: ignore[type-var]
+    tick_hz = max(_fps(c) for c in rig.cameras)
     n_ticks = max(1, round(duration * tick_hz))
     t_end = (n_ticks - 1) / tick_hz
     clocks = tuple(
-        _Clock(*exposure_schedule(float(c.fps), info.clock[i], tick_hz, n_ticks))  # type: ignore[arg-type]
-        for i, c in enumerate(rig.cameras)
+        _Clock(*exposure_schedule(_fps(c), info.clock[i], tick_hz, n_ticks)) for i, c in enumerate(rig.cameras)
     )
     drop_root, detect_rng = sensor_rng.spawn(2)
     drop_rngs = drop_root.spawn(n_cam)
@@ -1208,7 +1237,7 @@ def build_random(seed: int, overrides: Mapping[str, object]) -> tuple[Rig, Truth
     placed: list[np.ndarray] = []
     kinds, motions = [], []
     sep = min(2.0 * size_m, 0.1 * distance)
-    for i, drone_rng in enumerate(flight_rng.spawn(n_drones)):
+    for drone_rng in flight_rng.spawn(n_drones):
         kind, motion = _random_drone(
             drone_rng, rig, info, space, volume, distance, half_width, v_max, t_check, placed, sep, -0.05, t_end + 0.05
         )
@@ -1287,7 +1316,7 @@ def _consumer_rig(rng: np.random.Generator) -> _RigInfo:
     a0 = rng.uniform(0, 2 * math.pi)
     az = a0 + np.sort(np.r_[0.0, 1.0, rng.uniform(0.2, 0.8, 2)]) * arc
     order = rng.permutation(4)  # which camera model stands where
-    cams, r_max, clock = [], [], []
+    cams: list[tuple[int, Camera, float, float]] = []
     for slot, m in enumerate(order.tolist()):
         name, size, fx, fy, dist, fps = CONSUMER_CAMERAS[m]
         radius = rng.uniform(55.0, 70.0)
@@ -1300,7 +1329,7 @@ def _consumer_rig(rng: np.random.Generator) -> _RigInfo:
         up = np.array([rng.normal(0, 0.015), rng.normal(0, 0.015), 1.0])
         offset = float(rng.uniform(-0.02, 0.02))
 
-        def draw(rng: np.random.Generator = rng, dist: tuple = dist) -> np.ndarray:  # type: ignore[type-arg]
+        def draw(rng: np.random.Generator = rng, dist: tuple = dist) -> np.ndarray:
             return np.asarray(dist) * rng.uniform(0.8, 1.2, 5)
 
         cam, rm = _lensed_camera(
@@ -1325,11 +1354,11 @@ def _consumer_drone(
     clocks,
     delivered,
     ticks,
-) -> Motion:  # type: ignore[no-untyped-def]
+) -> Motion:
     """A smooth 6-15 m/s chain of turns, climbs and speed changes around the field; the
     try (of up to 12) with the best natural multi-view coverage above 0.9 wins early."""
     best, best_cov = None, -1.0
-    for attempt in range(12):
+    for _ in range(12):
         # waypoints the pilot heads for in turn (30-60 s each): varied heights and centres
         homes = np.column_stack([rng.normal(0, 8.0, 8), rng.normal(0, 8.0, 8), rng.uniform(12.0, 38.0, 8)])
         style = _ChainStyle(
@@ -1389,16 +1418,16 @@ def _plan_dropouts(
         hidden = [np.zeros(e.size, bool) for e in exposures]
         frusta = [f[i] for f in obs.frusta]
 
-        def views_now() -> np.ndarray:
+        def views_now(frusta: list[np.ndarray] = frusta, hidden: list[np.ndarray] = hidden) -> np.ndarray:
             return windowed_views(ticks, exposures, [(f & ~h)[None] for f, h in zip(frusta, hidden)])[0]
 
-        def hide(t0: float, length: float, keep: int, i: int = i) -> None:
+        def hide(t0: float, length: float, keep: int, i: int = i, hidden: list[np.ndarray] = hidden) -> None:
             for c, name in enumerate(rig.names):
                 if c != keep:
                     occl.append(Occlusion(i, name, t0, t0 + length))
                     hidden[c] |= (exposures[c] >= t0) & (exposures[c] <= t0 + length)
 
-        def survivor(t0: float, length: float) -> int:
+        def survivor(t0: float, length: float, frusta: list[np.ndarray] = frusta) -> int:
             share = [
                 float(np.mean(f[(e >= t0) & (e <= t0 + length)])) if np.any((e >= t0) & (e <= t0 + length)) else 0.0
                 for f, e in zip(frusta, exposures)
@@ -1442,8 +1471,8 @@ def build_consumer_network(seed: int, overrides: Mapping[str, object]) -> tuple[
     """
     v = _resolve("consumer-network", CONSUMER_OVERRIDES, overrides)
     rig_rng, draw_rng, flight_rng, stretch_rng, sensor_rng = np.random.default_rng(seed).spawn(5)
-    duration = float(v["duration_s"])  # type: ignore[arg-type]
-    n_drones = int(v["n_drones"])  # type: ignore[call-overload]
+    duration = _resolved_number(v["duration_s"])
+    n_drones = _resolved_int(v["n_drones"])
     target = _pick(v["multiview_target"], float(draw_rng.uniform(0.83, 0.85)))
     medians = np.sort(draw_rng.uniform(1.2, 3.7, 4))
     medians[0], medians[-1] = 1.2 + 0.3 * draw_rng.random(), 3.4 + 0.3 * draw_rng.random()  # span the band
@@ -1477,13 +1506,12 @@ def build_consumer_network(seed: int, overrides: Mapping[str, object]) -> tuple[
         speed_mps=_CONSUMER_SPEED_MPS,
         per_camera_range=True,
     )
-    tick_hz = max(float(c.fps) for c in rig.cameras)  # type: ignore[type-var]
+    tick_hz = max(_fps(c) for c in rig.cameras)
     n_ticks = max(1, round(duration * tick_hz))
     t_end = (n_ticks - 1) / tick_hz
     ticks = np.arange(n_ticks) / tick_hz
     clocks = tuple(
-        _Clock(*exposure_schedule(float(c.fps), info.clock[i], tick_hz, n_ticks))  # type: ignore[arg-type]
-        for i, c in enumerate(rig.cameras)
+        _Clock(*exposure_schedule(_fps(c), info.clock[i], tick_hz, n_ticks)) for i, c in enumerate(rig.cameras)
     )
     drop_root, detect_rng = sensor_rng.spawn(2)
     drop_rngs = drop_root.spawn(4)
@@ -1503,10 +1531,10 @@ def build_consumer_network(seed: int, overrides: Mapping[str, object]) -> tuple[
         occlusions,
         sensors,
         points=True,
-        drone_size_m=float(v["drone_size_m"]),  # type: ignore[arg-type]
-        merge_px=float(v["merge_px"]),
+        drone_size_m=_resolved_number(v["drone_size_m"]),
+        merge_px=_resolved_number(v["merge_px"]),
         rng=detect_rng,
-    )  # type: ignore[arg-type]
+    )
     meta = _meta(
         world,
         sensors,
@@ -1515,8 +1543,8 @@ def build_consumer_network(seed: int, overrides: Mapping[str, object]) -> tuple[
         dropped,
         duration_s=duration,
         points=True,
-        drone_size_m=float(v["drone_size_m"]),
-        merge_px=float(v["merge_px"]),  # type: ignore[arg-type]
+        drone_size_m=_resolved_number(v["drone_size_m"]),
+        merge_px=_resolved_number(v["merge_px"]),
         range_m=_CONSUMER_RANGE_M,
         extra={"multiview_target": target, "altitude_m": list(_CONSUMER_Z_M), "speed_mps": list(_CONSUMER_SPEED_MPS)},
     )
