@@ -227,22 +227,22 @@ class Camera:
     @property
     def center_world(self) -> np.ndarray:
         """(3,) camera centre in the world frame (m), ``C = -R.T @ t`` (read-only)."""
-        return self._center  # type: ignore[attr-defined, no-any-return]
+        return self._center  # type: ignore[attr-defined]
 
     @property
     def projection(self) -> np.ndarray:
         """(3, 4) projection ``K [R | t]`` from world points to ideal pixels (read-only)."""
-        return self._P  # type: ignore[attr-defined, no-any-return]
+        return self._P  # type: ignore[attr-defined]
 
     @property
     def K_inv(self) -> np.ndarray:
         """(3, 3) inverse of ``K`` (read-only)."""
-        return self._K_inv  # type: ignore[attr-defined, no-any-return]
+        return self._K_inv  # type: ignore[attr-defined]
 
     @property
     def has_distortion(self) -> bool:
         """True when any distortion coefficient is non-zero."""
-        return self._has_dist  # type: ignore[attr-defined, no-any-return]
+        return self._has_dist  # type: ignore[attr-defined]
 
     @property
     def focal_px(self) -> float:

@@ -71,7 +71,7 @@ class Rig:
     def index(self, name: str) -> int:
         """View index of camera ``name``; ``InputError`` if the rig has no such camera."""
         try:
-            return self._index[name]  # type: ignore[attr-defined, no-any-return]
+            return self._index[name]  # type: ignore[attr-defined]
         except KeyError:
             raise InputError(f"unknown camera {name!r}; the rig has {list(self.names)}") from None
 

@@ -203,7 +203,7 @@ def _acceptable(rig: Rig, pos: np.ndarray, placed: Sequence[np.ndarray], lim: _L
     return all(np.min(np.linalg.norm(pos - other, axis=1)) >= lim.separation_m for other in placed)
 
 
-def _place(rig, times, rng, propose, lim, placed, motions) -> None:  # type: ignore[no-untyped-def]
+def _place(rig, times, rng, propose, lim, placed, motions) -> None:
     """Draw ``propose(rng, anchor, attempt) -> (name, pos, vel)`` until one is acceptable;
     fall back to a near-still hover at an acceptable anchor. Appends to placed/motions."""
     for attempt in range(150):
@@ -230,7 +230,7 @@ def _place(rig, times, rng, propose, lim, placed, motions) -> None:  # type: ign
     )
 
 
-def _flight(placed, motions, occlusions=()) -> Flight:  # type: ignore[no-untyped-def]
+def _flight(placed, motions, occlusions=()) -> Flight:
     return Flight(np.stack([p for p, _ in placed]), np.stack([v for _, v in placed]), tuple(motions), tuple(occlusions))
 
 
@@ -248,13 +248,13 @@ def _horizontal(rng: np.random.Generator, speed: float) -> np.ndarray:
 _SLOW_TURN_RADPS = 0.6
 
 
-def _gentle_proposal(times: np.ndarray, width_m: float) -> Callable:  # type: ignore[type-arg]
+def _gentle_proposal(times: np.ndarray, width_m: float) -> Callable:
     """Slow constant-velocity drifts (0.3-1.5 m/s), slow coordinated turns and racetracks
     (0.15-0.6 rad/s). Turn radii stay below ~0.4 of the band width so circles fit the band:
     in a narrow band the turning drones fly slower."""
     mid = float(times.mean()) if times.size else 0.0
 
-    def propose(rng: np.random.Generator, anchor: np.ndarray, attempt: int):  # type: ignore[no-untyped-def]
+    def propose(rng: np.random.Generator, anchor: np.ndarray, attempt: int):
         kind = ("cv", "turn", "racetrack")[int(rng.integers(3 if attempt < 100 else 2) + (attempt >= 100))]
         v = _horizontal(rng, rng.uniform(0.3, 1.5))
         if kind == "cv":
@@ -285,9 +285,9 @@ def _gentle_proposal(times: np.ndarray, width_m: float) -> Callable:  # type: ig
 
 def _gentle_flight(
     rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generator, z_m=(-math.inf, math.inf)
-) -> Flight:  # type: ignore[no-untyped-def]
+) -> Flight:
     lim = _Limits(p.range_m, len(rig), z_m=z_m)
-    placed: list = []  # type: ignore[type-arg]
+    placed: list = []
     motions: list[str] = []
     propose = _gentle_proposal(times, p.range_m[1] - p.range_m[0])
     for _ in range(p.n_drones):
@@ -331,12 +331,12 @@ def _fly_crossing(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generat
     return Flight(pos, v, ("crossing",) * n)
 
 
-def _maneuver_proposal(times: np.ndarray, a_max: tuple[float, float], v_max: tuple[float, float]) -> Callable:  # type: ignore[type-arg]
+def _maneuver_proposal(times: np.ndarray, a_max: tuple[float, float], v_max: tuple[float, float]) -> Callable:
     """Random manoeuvres (constant-acceleration and turn segments, |w| <= 1.5 rad/s)
     around a home point; softened on repeated failures."""
     t0, t1 = (float(times[0]), float(times[-1])) if times.size else (0.0, 0.0)
 
-    def propose(rng: np.random.Generator, anchor: np.ndarray, attempt: int):  # type: ignore[no-untyped-def]
+    def propose(rng: np.random.Generator, anchor: np.ndarray, attempt: int):
         soften = 0.985**attempt
         speed_max = rng.uniform(*v_max) * soften
         segs = tr.random_maneuver_segments(
@@ -359,7 +359,7 @@ def _maneuver_proposal(times: np.ndarray, a_max: tuple[float, float], v_max: tup
 
 def _fly_maneuver(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generator) -> Flight:
     lim = _Limits(p.range_m, len(rig))
-    placed: list = []  # type: ignore[type-arg]
+    placed: list = []
     motions: list[str] = []
     propose = _maneuver_proposal(times, (0.5 * 2 * G_MPS2, 2 * G_MPS2), (6.0, 12.0))
     for _ in range(p.n_drones):
@@ -367,12 +367,12 @@ def _fly_maneuver(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generat
     return _flight(placed, motions)
 
 
-def _swarm_proposal(times: np.ndarray, kind: str) -> Callable:  # type: ignore[type-arg]
+def _swarm_proposal(times: np.ndarray, kind: str) -> Callable:
     gentle = _gentle_proposal(times, 10.0)
     manoeuvre = _maneuver_proposal(times, (3.0, 5.0), (2.0, 8.0))
     mid = float(times.mean()) if times.size else 0.0
 
-    def propose(rng: np.random.Generator, anchor: np.ndarray, attempt: int):  # type: ignore[no-untyped-def]
+    def propose(rng: np.random.Generator, anchor: np.ndarray, attempt: int):
         soften = 0.98**attempt
         if kind == "hover":
             return "hover", *tr.hover_jitter(times, anchor_world=anchor, rng=rng, amplitude_m=rng.uniform(0.1, 0.3))
@@ -408,7 +408,7 @@ def _lateral_reach(rig: Rig, fwd: np.ndarray, right: np.ndarray, depth_m: float)
     return reach
 
 
-def _fly_through(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generator, placed, motions) -> None:  # type: ignore[no-untyped-def]
+def _fly_through(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generator, placed, motions) -> None:
     """A drone crossing the view laterally: starts and ends outside every image."""
     fwd = _forward(rig)
     right = np.cross(fwd, (0.0, 0.0, 1.0))
@@ -448,7 +448,7 @@ def _fly_swarm(rig: Rig, times: np.ndarray, p: Params, rng: np.random.Generator)
     drone stays in the band and in every camera's image for the whole flight."""
     kinds = ("cv", "turn", "hover", "maneuver", "gentle")
     n_through = p.n_drones // 12
-    placed: list = []  # type: ignore[type-arg]
+    placed: list = []
     motions: list[str] = []
     lo, hi = p.range_m
     for i in range(p.n_drones - n_through):

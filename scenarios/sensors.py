@@ -174,7 +174,7 @@ class _Blobs:
     merged_count: np.ndarray
 
 
-def _merge(frame, px, size, score, depth, drone, labels) -> _Blobs:  # type: ignore[no-untyped-def]
+def _merge(frame, px, size, score, depth, drone, labels) -> _Blobs:
     """One blob per label: score*area-weighted centre, union box, max score, nearest drone's id."""
     order = np.lexsort((depth, labels))  # by label, nearest first within a label
     lab = labels[order]
@@ -218,7 +218,7 @@ def _clutter(cam: Camera, frames: np.ndarray, model: SensorModel, rng: np.random
     return _Blobs(np.repeat(frames, count), centre, size, score, zeros - 1, zeros)
 
 
-def _camera_detections(cam, truth, seen, delivered, model, rngs) -> _Blobs:  # type: ignore[no-untyped-def]
+def _camera_detections(cam, truth, seen, delivered, model, rngs) -> _Blobs:
     """All detections of one camera; ``seen`` (T,) visible rows, ``delivered`` (F,) frame ids."""
     rows = np.flatnonzero(seen & np.isin(truth.frame, delivered))
     blobs = _true_blobs(cam, truth, rows, model, rngs["score"])

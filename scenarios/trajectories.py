@@ -302,7 +302,7 @@ def _random_unit(rng: np.random.Generator) -> np.ndarray:
     return v / max(float(np.linalg.norm(v)), 1e-12)
 
 
-def _turn_rate(rng, p, v, *, home, homing, dur, w_max) -> float:  # type: ignore[no-untyped-def]
+def _turn_rate(rng, p, v, *, home, homing, dur, w_max) -> float:
     if not homing:
         return float(rng.uniform(-w_max, w_max))
     d = home - p
@@ -311,7 +311,7 @@ def _turn_rate(rng, p, v, *, home, homing, dur, w_max) -> float:  # type: ignore
     return float(np.clip(err / dur, -w_max, w_max))
 
 
-def _accel(rng, p, v, *, home, homing, dur, a_max, v_max) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _accel(rng, p, v, *, home, homing, dur, a_max, v_max) -> np.ndarray:
     if homing:
         d = home - p
         target = d / max(np.linalg.norm(d), 1e-12) * v_max * rng.uniform(0.3, 1.0)

@@ -196,7 +196,7 @@ def _render_all(
     options,
     yaw0,
     yaw_rate,
-    squash,  # type: ignore[no-untyped-def]
+    squash,
     progress,
 ) -> list[list[object]]:
     starts = np.searchsorted(truth.frame, frames, side="left")
@@ -243,7 +243,7 @@ def _render_all(
     return rows_out
 
 
-def _render_one(scene: SkyScene, centers, spans, depth, rng, lookalikes, yaw, squash):  # type: ignore[no-untyped-def]
+def _render_one(scene: SkyScene, centers, spans, depth, rng, lookalikes, yaw, squash):
     return render_frame(
         scene,
         centers.reshape(-1, 2),

@@ -40,7 +40,7 @@ def _trackeval_hota() -> Any:
     return HOTA
 
 
-class _FrameSimilarity(Sequence):  # type: ignore[type-arg]
+class _FrameSimilarity(Sequence):
     """``S`` of one frame on demand: TrackEval reads one frame at a time, so the (n_gt, n_trk)
     matrices of a long, crowded flight are never all held at once."""
 
@@ -50,7 +50,7 @@ class _FrameSimilarity(Sequence):  # type: ignore[type-arg]
     def __len__(self) -> int:
         return len(self._t)
 
-    def __getitem__(self, k):  # type: ignore[no-untyped-def]
+    def __getitem__(self, k):
         if isinstance(k, slice):
             return [self[i] for i in range(*k.indices(len(self)))]
         d = np.linalg.norm(self._t[k][:, None, :] - self._h[k][None, :, :], axis=2)

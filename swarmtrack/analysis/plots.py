@@ -100,7 +100,7 @@ def _frusta(rig: Rig, depth_m: float) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def _label_ids(ax: Any, paths, xy_of) -> None:  # type: ignore[no-untyped-def]
+def _label_ids(ax: Any, paths, xy_of) -> None:
     """The ID of each of the ``MAX_ID_LABELS`` longest tracks at its last point."""
     longest = sorted(paths, key=lambda p: -p[1].size)[:MAX_ID_LABELS]
     colours = _colours([i for i, _, _ in longest])
@@ -109,7 +109,7 @@ def _label_ids(ax: Any, paths, xy_of) -> None:  # type: ignore[no-untyped-def]
         ax.annotate(str(tid), (x, y), xytext=(2, 2), textcoords="offset points", fontsize=7, color=colour)
 
 
-def _draw_zones(ax: Any, zones: Sequence[Any], which: str, centre: np.ndarray, ahead: np.ndarray, z_lim) -> None:  # type: ignore[no-untyped-def]
+def _draw_zones(ax: Any, zones: Sequence[Any], which: str, centre: np.ndarray, ahead: np.ndarray, z_lim) -> None:
     """Sphere zones as circles; polygon prisms as their polygon (top) or the span of their
     vertices ahead of the rig between their altitudes (side; an open altitude clipped to the plot)."""
     from swarmtrack.io.assets import SphereZone
@@ -136,11 +136,11 @@ def _draw_zones(ax: Any, zones: Sequence[Any], which: str, centre: np.ndarray, a
         ax.annotate(z.name, label_at, fontsize=8, color="C3", ha="center")
 
 
-def _views(out: Path, paths, rig: Rig, which: str, zones: Sequence[Any] = ()) -> str:  # type: ignore[no-untyped-def]
+def _views(out: Path, paths, rig: Rig, which: str, zones: Sequence[Any] = ()) -> str:
     return _save(view_figure(paths, rig, which, zones), out, f"{which}_view.png")
 
 
-def view_figure(paths, rig: Rig, which: str, zones: Sequence[Any] = ()) -> Figure:  # type: ignore[no-untyped-def]
+def view_figure(paths, rig: Rig, which: str, zones: Sequence[Any] = ()) -> Figure:
     """The top (``which="top"``) or side view of ``paths`` (as ``_track_paths`` returns them)."""
     centre = rig_centre(rig)
     ahead = _side_axis(rig)

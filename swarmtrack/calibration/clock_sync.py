@@ -137,7 +137,7 @@ class _Pair:
     series_b: CameraSeries
 
 
-def _pair(a: int, b: int, rig: Rig, times: Sequence[np.ndarray], ideal: Sequence[np.ndarray], series) -> _Pair:  # type: ignore[no-untyped-def]
+def _pair(a: int, b: int, rig: Rig, times: Sequence[np.ndarray], ideal: Sequence[np.ndarray], series) -> _Pair:
     F = fundamental_matrix(rig.cameras[a], rig.cameras[b])
     x = ideal[a]
     lines = x @ F[:, :2].T + F[:, 2]
@@ -312,8 +312,5 @@ def _combine(estimates: list[PairEstimate], n: int, ref: int, cfg: SyncConfig, r
             break
         good = trial
     used = {(p.a, p.b) for p in good}
-    pairs = tuple(
-        PairEstimate(**{**vars(p), "used": (p.a, p.b) in used})
-        for p in estimates  # type: ignore[arg-type]
-    )
+    pairs = tuple(PairEstimate(**{**vars(p), "used": (p.a, p.b) in used}) for p in estimates)
     return SyncResult(tuple(offsets.tolist()), tuple(stds.tolist()), tuple(rates.tolist()), ref, pairs, t_mid)

@@ -66,7 +66,7 @@ def run_detections_import(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_unique(cameras: list) -> None:  # type: ignore[type-arg]
+def _check_unique(cameras: list) -> None:
     seen = set()
     for rows in cameras:
         if rows.camera in seen:

@@ -7,13 +7,13 @@ import argparse
 from pathlib import Path
 
 
-def add_batch_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_batch_commands(sub: argparse._SubParsersAction) -> None:
     """Add the ``batch`` and ``archive`` commands to the subcommand table ``sub``."""
     _add_batch(sub)
     _add_archive(sub)
 
 
-def _add_batch(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_batch(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "batch",
         help="track many flights in parallel into a Parquet archive (Dask)",
@@ -56,7 +56,7 @@ def _add_batch(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.set_defaults(command="batch")
 
 
-def _add_archive(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_archive(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "archive",
         help="query an archive with SQL, or draw its fleet view",

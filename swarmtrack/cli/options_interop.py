@@ -46,14 +46,14 @@ def _named_file(text: str) -> tuple[str, Path]:
     return name, Path(path)
 
 
-def add_interop_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_interop_commands(sub: argparse._SubParsersAction) -> None:
     """Add the ``rig``, ``detections`` and ``tracks`` commands to the top-level subparsers."""
     _add_rig(sub)
     _add_detections(sub)
     _add_tracks(sub)
 
 
-def _add_rig(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_rig(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("rig", help="import a calibration into rig.json; measure camera clock offsets")
     rig_sub = p.add_subparsers(title="rig commands", metavar="RIG_COMMAND", dest="rig_command", required=True)
     q = rig_sub.add_parser(
@@ -107,7 +107,7 @@ def _add_rig(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     q.set_defaults(command="rig")
 
 
-def _add_detections(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_detections(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("detections", help="import detections of other tools into detections.csv")
     d_sub = p.add_subparsers(title="detections commands", metavar="DET_COMMAND", dest="det_command", required=True)
     q = d_sub.add_parser(
@@ -138,7 +138,7 @@ def _add_detections(sub: argparse._SubParsersAction) -> None:  # type: ignore[ty
     q.set_defaults(command="detections")
 
 
-def _add_tracks(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_tracks(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tracks", help="export tracks.csv to other tools' formats")
     t_sub = p.add_subparsers(title="tracks commands", metavar="TRACKS_COMMAND", dest="tracks_command", required=True)
     q = t_sub.add_parser(

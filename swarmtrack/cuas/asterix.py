@@ -47,7 +47,7 @@ _SECONDS_PER_DAY = 86_400
 def _spec() -> Any:
     """libasterix's CAT062 edition 1.20 (import takes ~3 s: only when an ASTERIX stream is opened)."""
     try:
-        import asterix.generated as gen  # type: ignore[import-untyped]
+        import asterix.generated as gen
     except ImportError:
         raise InputError("ASTERIX output needs libasterix: pip install 'swarmtrack[asterix]'") from None
     spec = getattr(gen, "Cat_062_1_20", None)

@@ -345,7 +345,7 @@ class ZoneAlerts:
         return out
 
     def _message(self, key, alert_id: str, stamp_ns: int, alert: dict | None, *, active: bool) -> SapientMessage:
-        from sapient_msg.bsi_flex_335_v2_0 import alert_pb2  # type: ignore[import-untyped]
+        from sapient_msg.bsi_flex_335_v2_0 import alert_pb2
 
         A = alert_pb2.Alert
         track_id, zone, kind = key

@@ -6,8 +6,8 @@ from __future__ import annotations
 from geometry.errors import InputError
 
 try:
-    from google.protobuf.descriptor import FieldDescriptor  # type: ignore[import-untyped]
-    from sapient_msg.bsi_flex_335_v2_0 import (  # type: ignore[import-untyped]
+    from google.protobuf.descriptor import FieldDescriptor
+    from sapient_msg.bsi_flex_335_v2_0 import (
         detection_report_pb2,
         location_pb2,
         sapient_message_pb2,

@@ -41,7 +41,7 @@ def registration_message(encoder: SapientEncoder, *, status_interval_s: float = 
     """This node's ``Registration``: a camera node (multi-view stereo tracker) reporting tracks
     with re-identification, WGS84 lat/lng (degrees, metres) locations, ENU velocities (m/s),
     1-sigma errors from the covariance, and the ``TRACK_INFO_FIELDS``."""
-    from sapient_msg.bsi_flex_335_v2_0 import registration_pb2, velocity_pb2  # type: ignore[import-untyped]
+    from sapient_msg.bsi_flex_335_v2_0 import registration_pb2, velocity_pb2
 
     R = registration_pb2.Registration
     msg = SapientMessage(node_id=encoder.node_id)
