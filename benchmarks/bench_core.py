@@ -46,7 +46,6 @@ from tracker.config import TrackerConfig  # noqa: E402
 from tracker.multi_tracker import MultiDroneTracker  # noqa: E402
 from tracker.types import CameraDetections, FrameDetections  # noqa: E402
 
-
 # NON-DEFAULT EXPERIMENT (its rows say so). The light show is tracked as an operator would
 # set it up: the show's range band is known (new tracks outside 70-170 m are rejected; it
 # kills far/near ghost pairings) and the process noise matches formation moves (minimum-jerk
@@ -66,8 +65,11 @@ def run(name: str, seed: int, *, config: TrackerConfig | None = None, **override
     """Simulate, track in memory, evaluate. Returns (scenario, results, evaluation, tracker_secs)."""
     s = build_scenario(name, seed=seed, **overrides)
     params = s.meta["params"]
-    frames = list(frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=params["fps"],
-                                    dropped=s.meta["dropped_frames"]))
+    frames = list(
+        frames_from_table(
+            s.rig, s.detections, n_frames=s.meta["n_frames"], fps=params["fps"], dropped=s.meta["dropped_frames"]
+        )
+    )
     tracker = MultiDroneTracker(s.rig, config or TrackerConfig())  # default settings unless a section says otherwise
     t0 = time.perf_counter()
     results = [tracker.step(f) for f in frames]
@@ -117,8 +119,10 @@ def row(label: str, value: str, target: str, ok: bool | None) -> None:
 
 
 def bench_range(seeds: list[int]) -> None:
-    print("\n== seed-airsim, the paper's rig (f 960 px, 0.12 m baseline): mean range error, default settings"
-          " (the paper: 23 % at 5.7-7.7 m)")
+    print(
+        "\n== seed-airsim, the paper's rig (f 960 px, 0.12 m baseline): mean range error, default settings"
+        " (the paper: 23 % at 5.7-7.7 m)"
+    )
     cases = [((5.7, 7.7), 0.5, 1.0), ((5.7, 7.7), 2.0, 4.0), ((3.0, 12.0), 1.0, 3.0)]
     for band, sigma, target in cases:
         errs, raws, crbs, evs = [], [], [], []
@@ -130,15 +134,29 @@ def bench_range(seeds: list[int]) -> None:
             raws.append(np.mean(raw[inside]))
             crbs.append(np.mean(crb_mean_abs_pct(tr[inside], *_stereo_geometry(s), sigma)))
             evs.append(ev)
-        FIGURES.setdefault("range", []).append({
-            "scenario": "seed-airsim", "band_m": list(band), "pixel_sigma_px": sigma, "target_pct": target,
-            "seeds": list(seeds), "range_error_pct": [float(e) for e in errs], "mean_range_error_pct": float(np.mean(errs)),
-            "raw_triangulation_pct": float(np.mean(raws)), "cramer_rao_pct": float(np.mean(crbs))})
-        row(f"drones {band[0]:g}-{band[1]:g} m, sigma {sigma:g} px, mean of {len(seeds)} seed(s)",
-            f"{np.mean(errs):.2f} %", f"<= {target:g} %", np.mean(errs) <= target)
+        FIGURES.setdefault("range", []).append(
+            {
+                "scenario": "seed-airsim",
+                "band_m": list(band),
+                "pixel_sigma_px": sigma,
+                "target_pct": target,
+                "seeds": list(seeds),
+                "range_error_pct": [float(e) for e in errs],
+                "mean_range_error_pct": float(np.mean(errs)),
+                "raw_triangulation_pct": float(np.mean(raws)),
+                "cramer_rao_pct": float(np.mean(crbs)),
+            }
+        )
+        row(
+            f"drones {band[0]:g}-{band[1]:g} m, sigma {sigma:g} px, mean of {len(seeds)} seed(s)",
+            f"{np.mean(errs):.2f} %",
+            f"<= {target:g} %",
+            np.mean(errs) <= target,
+        )
         per_seed = f"per seed {' / '.join(f'{e:.2f}' for e in errs)} %; " if len(seeds) > 1 else ""
-        print(f"    {per_seed}floor: raw triangulation {np.mean(raws):.2f} %,"
-              f" one-frame Cramér–Rao {np.mean(crbs):.2f} %")
+        print(
+            f"    {per_seed}floor: raw triangulation {np.mean(raws):.2f} %, one-frame Cramér–Rao {np.mean(crbs):.2f} %"
+        )
         if band == (3.0, 12.0):
             _range_table(s, evs[-1], sigma)
 
@@ -164,42 +182,79 @@ def _range_table(s, ev, sigma: float) -> None:
 def bench_fifty(seeds: list[int]) -> None:
     """The 50-drone case: swarm-50 as built (two cameras 10 m apart converging 25 m ahead,
     f 1400 px, drones at 5-60 m, p_detect 0.95, one clutter point per image) at 0.5 px noise."""
-    print("\n== the 50-drone case: swarm-50, 2 cameras 10 m apart, f 1400 px, 5-60 m, sigma 0.5 px, p_detect 0.95,"
-          " 1 clutter/image; default settings")
+    print(
+        "\n== the 50-drone case: swarm-50, 2 cameras 10 m apart, f 1400 px, 5-60 m, sigma 0.5 px, p_detect 0.95,"
+        " 1 clutter/image; default settings"
+    )
     for seed in seeds:
         _, _, ev, _ = run("swarm-50", seed, pixel_sigma_px=0.5)
-        FIGURES.setdefault("fifty", []).append({
-            "scenario": "swarm-50", "pixel_sigma_px": 0.5, "seed": seed, "mota": ev.mota, "idf1": ev.idf1,
-            "id_switches": int(ev.num_switches), "position_rmse_m": ev.position_rmse_m,
-            "mean_nees_confirmed": ev.mean_nees_confirmed})
+        FIGURES.setdefault("fifty", []).append(
+            {
+                "scenario": "swarm-50",
+                "pixel_sigma_px": 0.5,
+                "seed": seed,
+                "mota": ev.mota,
+                "idf1": ev.idf1,
+                "id_switches": int(ev.num_switches),
+                "position_rmse_m": ev.position_rmse_m,
+                "mean_nees_confirmed": ev.mean_nees_confirmed,
+            }
+        )
         for label, value, target, ok in [
-                ("MOTA", ev.mota, ">= 0.99", ev.mota >= 0.99), ("IDF1", ev.idf1, ">= 0.98", ev.idf1 >= 0.98),
-                ("ID switches", ev.num_switches, "<= 2", ev.num_switches <= 2),
-                ("position RMSE m", ev.position_rmse_m, "<= 0.04", ev.position_rmse_m <= 0.04),
-                ("mean NEES, confirmed", ev.mean_nees_confirmed, "", None)]:
+            ("MOTA", ev.mota, ">= 0.99", ev.mota >= 0.99),
+            ("IDF1", ev.idf1, ">= 0.98", ev.idf1 >= 0.98),
+            ("ID switches", ev.num_switches, "<= 2", ev.num_switches <= 2),
+            ("position RMSE m", ev.position_rmse_m, "<= 0.04", ev.position_rmse_m <= 0.04),
+            ("mean NEES, confirmed", ev.mean_nees_confirmed, "", None),
+        ]:
             shown = f"{value:.4f}" if isinstance(value, float) else str(value)
             row(f"swarm-50 sigma 0.5 px seed {seed} {label}", shown, target, ok)
 
 
 def bench_identity(seeds: list[int]) -> None:
-    print("\n== identity and accuracy (default settings; [non-default]: the light show's range band and"
-          " accel 10, LIGHTSHOW_CONFIG)")
+    print(
+        "\n== identity and accuracy (default settings; [non-default]: the light show's range band and"
+        " accel 10, LIGHTSHOW_CONFIG)"
+    )
     for name, kw, checks in [
-        ("crossing", {}, lambda e: [("ID switches", e.num_switches, "0", e.num_switches == 0),
-                                    ("MOTA", e.mota, ">= 0.97", e.mota >= 0.97)]),
-        ("swarm-50", {}, lambda e: [("mean NEES, confirmed (sigma 1 px)", e.mean_nees_confirmed, "2 .. 4.5",
-                                     2 <= e.mean_nees_confirmed <= 4.5)]),
-        ("lightshow-1000", {}, lambda e: [("MOTA", e.mota, ">= 0.90", e.mota >= 0.90),
-                                          ("IDF1", e.idf1, "", None)]),
+        (
+            "crossing",
+            {},
+            lambda e: [
+                ("ID switches", e.num_switches, "0", e.num_switches == 0),
+                ("MOTA", e.mota, ">= 0.97", e.mota >= 0.97),
+            ],
+        ),
+        (
+            "swarm-50",
+            {},
+            lambda e: [
+                (
+                    "mean NEES, confirmed (sigma 1 px)",
+                    e.mean_nees_confirmed,
+                    "2 .. 4.5",
+                    2 <= e.mean_nees_confirmed <= 4.5,
+                )
+            ],
+        ),
+        ("lightshow-1000", {}, lambda e: [("MOTA", e.mota, ">= 0.90", e.mota >= 0.90), ("IDF1", e.idf1, "", None)]),
     ]:
         for seed in seeds:
             config = LIGHTSHOW_CONFIG if name == "lightshow-1000" else None
             sc, _, ev, _ = run(name, seed, config=config, **kw)
-            FIGURES.setdefault("identity", []).append({
-                "scenario": name, "seed": seed, "config": "LIGHTSHOW_CONFIG" if config is not None else "default",
-                "pixel_sigma_px": sc.meta["params"].get("pixel_sigma_px"),
-                "mota": ev.mota, "idf1": ev.idf1, "id_switches": int(ev.num_switches),
-                "position_rmse_m": ev.position_rmse_m, "mean_nees_confirmed": ev.mean_nees_confirmed})
+            FIGURES.setdefault("identity", []).append(
+                {
+                    "scenario": name,
+                    "seed": seed,
+                    "config": "LIGHTSHOW_CONFIG" if config is not None else "default",
+                    "pixel_sigma_px": sc.meta["params"].get("pixel_sigma_px"),
+                    "mota": ev.mota,
+                    "idf1": ev.idf1,
+                    "id_switches": int(ev.num_switches),
+                    "position_rmse_m": ev.position_rmse_m,
+                    "mean_nees_confirmed": ev.mean_nees_confirmed,
+                }
+            )
             note = " [non-default]" if config is not None else ""  # LIGHTSHOW_CONFIG
             for label, value, target, ok in checks(ev):
                 shown = f"{value:.4f}" if isinstance(value, float) else str(value)
@@ -218,11 +273,23 @@ def bench_occlusion(seeds: list[int]) -> None:
         gap_frames = np.unique(s.truth.frame[(s.truth.time_s >= t0) & (s.truth.time_s < t1)])
         covered = np.unique(p.frame[gap]).size / max(gap_frames.size, 1)
         err = p.distance_m[gap].max() if gap.any() else float("nan")
-        FIGURES.setdefault("occlusion", []).append({
-            "scenario": "occlusion", "seed": seed, "drone_id": int(drone), "gap_s": [float(t0), float(t1)],
-            "track_ids": [int(i) for i in ids], "gap_covered": float(covered), "max_gap_error_m": float(err)})
-        row(f"occlusion seed {seed}: occluded drone's track ids (gap covered {covered:.0%})", str(ids.tolist()),
-            "one id", ids.size == 1 and covered > 0.99)
+        FIGURES.setdefault("occlusion", []).append(
+            {
+                "scenario": "occlusion",
+                "seed": seed,
+                "drone_id": int(drone),
+                "gap_s": [float(t0), float(t1)],
+                "track_ids": [int(i) for i in ids],
+                "gap_covered": float(covered),
+                "max_gap_error_m": float(err),
+            }
+        )
+        row(
+            f"occlusion seed {seed}: occluded drone's track ids (gap covered {covered:.0%})",
+            str(ids.tolist()),
+            "one id",
+            ids.size == 1 and covered > 0.99,
+        )
         row(f"occlusion seed {seed}: max position error in the gap, m", f"{err:.3f}", "<= 1", err <= 1.0)
 
 
@@ -232,13 +299,24 @@ def bench_speed() -> None:
     for n, name, target in [(10, "swarm-50", 2000), (100, "swarm-50", 1000), (1000, "lightshow-1000", 60)]:
         kw = {"n_drones": n} if name == "swarm-50" else {}
         s = build_scenario(name, seed=1, duration_s=10.0, **kw)
-        frames = list(frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=s.meta["params"]["fps"],
-                                        dropped=s.meta["dropped_frames"]))
+        frames = list(
+            frames_from_table(
+                s.rig,
+                s.detections,
+                n_frames=s.meta["n_frames"],
+                fps=s.meta["params"]["fps"],
+                dropped=s.meta["dropped_frames"],
+            )
+        )
         for motion in ("cv", "imm"):
             base = LIGHTSHOW_CONFIG if name == "lightshow-1000" else TrackerConfig()
-            config = TrackerConfig(**{**{f: getattr(base, f) for f in ("min_range_m", "max_range_m")},
-                                      "motion": motion,
-                                      **({"accel_std_mps2": base.accel_std_mps2} if motion == "cv" else {})})
+            config = TrackerConfig(
+                **{
+                    **{f: getattr(base, f) for f in ("min_range_m", "max_range_m")},
+                    "motion": motion,
+                    **({"accel_std_mps2": base.accel_std_mps2} if motion == "cv" else {}),
+                }
+            )
             best = float("inf")
             for _ in range(SPEED_REPEATS[n]):
                 tracker = MultiDroneTracker(s.rig, config)
@@ -247,28 +325,67 @@ def bench_speed() -> None:
                     tracker.step(f)
                 best = min(best, time.perf_counter() - t0)
             fps = len(frames) / best
-            FIGURES.setdefault("speed", []).append({
-                "drones": n, "scenario": name, "motion": motion, "frames": len(frames), "repeats": SPEED_REPEATS[n],
-                "best_s": best, "frames_per_s": fps, "target_frames_per_s": target,
-                "config": "show range band" if name == "lightshow-1000" else "default"})
+            FIGURES.setdefault("speed", []).append(
+                {
+                    "drones": n,
+                    "scenario": name,
+                    "motion": motion,
+                    "frames": len(frames),
+                    "repeats": SPEED_REPEATS[n],
+                    "best_s": best,
+                    "frames_per_s": fps,
+                    "target_frames_per_s": target,
+                    "config": "show range band" if name == "lightshow-1000" else "default",
+                }
+            )
             note = " [non-default: show range band]" if name == "lightshow-1000" else ""
-            row(f"{n} drones ({name}, 10 s at 30 fps), motion {motion}{note}", f"{fps:.0f} frames/s", f">= {target}",
-                fps >= target if motion == "cv" else None)
+            row(
+                f"{n} drones ({name}, 10 s at 30 fps), motion {motion}{note}",
+                f"{fps:.0f} frames/s",
+                f">= {target}",
+                fps >= target if motion == "cv" else None,
+            )
 
 
 def bench_cli() -> None:
-    print("\n== whole `swarmtrack track` run, 1000 drones x 300 frames (reading and writing included;"
-          " NON-DEFAULT: the light show's flags)")
+    print(
+        "\n== whole `swarmtrack track` run, 1000 drones x 300 frames (reading and writing included;"
+        " NON-DEFAULT: the light show's flags)"
+    )
     with tempfile.TemporaryDirectory() as tmp:
-        subprocess.run([sys.executable, "-m", "swarmtrack.cli", "simulate", "lightshow-1000", "--seed", "1",
-                        "--out", tmp], check=True, capture_output=True, cwd=ROOT)
+        subprocess.run(
+            [sys.executable, "-m", "swarmtrack.cli", "simulate", "lightshow-1000", "--seed", "1", "--out", tmp],
+            check=True,
+            capture_output=True,
+            cwd=ROOT,
+        )
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "swarmtrack.cli", "track", "--rig", f"{tmp}/rig.json",
-                        "--detections", f"{tmp}/detections.csv", "--out", f"{tmp}/tracks.csv", *LIGHTSHOW_FLAGS],
-                       check=True, capture_output=True, cwd=ROOT)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "swarmtrack.cli",
+                "track",
+                "--rig",
+                f"{tmp}/rig.json",
+                "--detections",
+                f"{tmp}/detections.csv",
+                "--out",
+                f"{tmp}/tracks.csv",
+                *LIGHTSHOW_FLAGS,
+            ],
+            check=True,
+            capture_output=True,
+            cwd=ROOT,
+        )
         wall = time.perf_counter() - t0
-    FIGURES["cli"] = {"scenario": "lightshow-1000", "seed": 1, "flags": LIGHTSHOW_FLAGS, "wall_s": wall,
-                      "target_s": 10.0}
+    FIGURES["cli"] = {
+        "scenario": "lightshow-1000",
+        "seed": 1,
+        "flags": LIGHTSHOW_FLAGS,
+        "wall_s": wall,
+        "target_s": 10.0,
+    }
     row("wall time", f"{wall:.2f} s", "<= 10 s", wall <= 10.0)
 
 
@@ -296,10 +413,20 @@ def bench_memory(minutes: float) -> None:
         if k % int(60 * fps) == 0:
             samples.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
     growth = samples[-1] - samples[1] if len(samples) > 2 else 0.0
-    FIGURES["memory"] = {"minutes": minutes, "fps": fps, "drones": n, "peak_rss_mb_per_minute": samples,
-                         "growth_after_minute_1_mb": growth, "flat_below_mb": 5.0}
-    row(f"peak RSS after minute 1 -> minute {minutes:g}", f"{samples[1]:.1f} -> {samples[-1]:.1f} MB",
-        "flat (< 5 MB growth)", growth < 5.0)
+    FIGURES["memory"] = {
+        "minutes": minutes,
+        "fps": fps,
+        "drones": n,
+        "peak_rss_mb_per_minute": samples,
+        "growth_after_minute_1_mb": growth,
+        "flat_below_mb": 5.0,
+    }
+    row(
+        f"peak RSS after minute 1 -> minute {minutes:g}",
+        f"{samples[1]:.1f} -> {samples[-1]:.1f} MB",
+        "flat (< 5 MB growth)",
+        growth < 5.0,
+    )
 
 
 def main() -> None:
@@ -316,9 +443,14 @@ def main() -> None:
     except (AttributeError, OSError):
         pass
     seeds = args.seeds[:1] if args.quick else args.seeds
-    sections = {"range": lambda: bench_range(seeds), "fifty": lambda: bench_fifty(seeds),
-                "identity": lambda: bench_identity(seeds), "speed": bench_speed,
-                "cli": bench_cli, "memory": lambda: bench_memory(args.memory_minutes)}
+    sections = {
+        "range": lambda: bench_range(seeds),
+        "fifty": lambda: bench_fifty(seeds),
+        "identity": lambda: bench_identity(seeds),
+        "speed": bench_speed,
+        "cli": bench_cli,
+        "memory": lambda: bench_memory(args.memory_minutes),
+    }
     if args.only:
         sections[args.only]()
     else:
@@ -332,8 +464,17 @@ def main() -> None:
     if args.json is not None:
         from swarmtrack.io import write_json_atomic
 
-        write_json_atomic(args.json, {"benchmark": "bench_core", "quick": bool(args.quick), "only": args.only,
-                                      "seeds": seeds, "provenance": started, **FIGURES})
+        write_json_atomic(
+            args.json,
+            {
+                "benchmark": "bench_core",
+                "quick": bool(args.quick),
+                "only": args.only,
+                "seeds": seeds,
+                "provenance": started,
+                **FIGURES,
+            },
+        )
 
 
 if __name__ == "__main__":

@@ -74,7 +74,7 @@ from typing import Any
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # tiny matrices; one BLAS thread per worker
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -115,8 +115,15 @@ RANDOM_FIGURES = [
 
 
 def frames_of(s) -> list:
-    return list(frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=s.meta["params"]["fps"],
-                                  dropped=s.meta["dropped_frames"]))
+    return list(
+        frames_from_table(
+            s.rig,
+            s.detections,
+            n_frames=s.meta["n_frames"],
+            fps=s.meta["params"]["fps"],
+            dropped=s.meta["dropped_frames"],
+        )
+    )
 
 
 def track_default(s) -> tuple[dict[str, np.ndarray], float]:
@@ -149,8 +156,12 @@ def scenario_summary(s) -> dict[str, Any]:
     cams = s.rig.cameras
     fps = [c.fps for c in cams]
     sig = p.get("pixel_sigma_px")
-    out = {"n_cameras": len(cams), "n_drones": int(np.unique(s.truth.drone_id).size),
-           "duration_s": p.get("duration_s"), "camera_fps": fps}
+    out = {
+        "n_cameras": len(cams),
+        "n_drones": int(np.unique(s.truth.drone_id).size),
+        "duration_s": p.get("duration_s"),
+        "camera_fps": fps,
+    }
     if isinstance(sig, (int, float)):
         out["pixel_sigma_px"] = float(sig)
     for key in ("pixel_sigma_px_by_camera", "motion", "timing"):
@@ -173,8 +184,11 @@ class Scoring:
         if not self.match_frac:
             return float(self.match_m)
         band = s.meta.get("params", {}).get("range_m")
-        far = float(band[1]) if band is not None else float(np.max(np.linalg.norm(
-            s.truth.position - rig_centre(s.rig), axis=1), initial=0.0))
+        far = (
+            float(band[1])
+            if band is not None
+            else float(np.max(np.linalg.norm(s.truth.position - rig_centre(s.rig), axis=1), initial=0.0))
+        )
         return max(float(self.match_m), self.match_frac * far)
 
 
@@ -196,16 +210,35 @@ def run_random_seed(name: str, seed: int, scoring: Scoring) -> dict[str, Any]:
     nees_med, nees_mean = nees_figures(ev)
     o_med, o_mean = nees_figures(ev_o)
     return {
-        "seed": seed, "scenario": name, **scenario_summary(s), "match_m": radius, "min_views": scoring.min_views,
-        "mota": ev.mota, "idf1": ev.idf1, "idsw": ev.num_switches, "drone_minutes": drone_min,
+        "seed": seed,
+        "scenario": name,
+        **scenario_summary(s),
+        "match_m": radius,
+        "min_views": scoring.min_views,
+        "mota": ev.mota,
+        "idf1": ev.idf1,
+        "idsw": ev.num_switches,
+        "drone_minutes": drone_min,
         "idsw_per_drone_min": ev.num_switches / drone_min if drone_min > 0 else math.nan,
-        "rmse_m": ev.position_rmse_m, "nees_median": nees_med, "nees_mean": nees_mean,
-        "fp": ev.num_false_positives, "fn": ev.num_misses, "gt": ev.num_gt, "track_ids": ev.num_track_ids,
-        "oracle_mota": ev_o.mota, "oracle_idf1": ev_o.idf1, "oracle_rmse_m": ev_o.position_rmse_m,
-        "oracle_nees_median": o_med, "oracle_nees_mean": o_mean,
+        "rmse_m": ev.position_rmse_m,
+        "nees_median": nees_med,
+        "nees_mean": nees_mean,
+        "fp": ev.num_false_positives,
+        "fn": ev.num_misses,
+        "gt": ev.num_gt,
+        "track_ids": ev.num_track_ids,
+        "oracle_mota": ev_o.mota,
+        "oracle_idf1": ev_o.idf1,
+        "oracle_rmse_m": ev_o.position_rmse_m,
+        "oracle_nees_median": o_med,
+        "oracle_nees_mean": o_mean,
         "rmse_ratio": ev.position_rmse_m / ev_o.position_rmse_m if ev_o.position_rmse_m > 0 else math.nan,
-        "mota_1m": strict.mota, "idf1_1m": strict.idf1, "oracle_mota_1m": strict_o.mota,
-        "tracker_secs": tracker_secs, "oracle_secs": oracle_secs, "total_secs": time.perf_counter() - t_start,
+        "mota_1m": strict.mota,
+        "idf1_1m": strict.idf1,
+        "oracle_mota_1m": strict_o.mota,
+        "tracker_secs": tracker_secs,
+        "oracle_secs": oracle_secs,
+        "total_secs": time.perf_counter() - t_start,
     }
 
 
@@ -224,7 +257,7 @@ def within_1m(truth, tracks, radius_m: float = 1.0) -> np.ndarray:
     lo, hi = np.searchsorted(hf, tf, "left"), np.searchsorted(hf, tf, "right")
     hit = np.zeros(tf.size, dtype=bool)
     for k in np.flatnonzero(hi > lo):
-        hit[k] = np.min(np.linalg.norm(hp[lo[k]:hi[k]] - tp[k], axis=1)) <= radius_m
+        hit[k] = np.min(np.linalg.norm(hp[lo[k] : hi[k]] - tp[k], axis=1)) <= radius_m
     return hit
 
 
@@ -237,13 +270,22 @@ def network_figures(s, tracks) -> dict[str, Any]:
     band = (r >= CN_BAND_M[0]) & (r <= CN_BAND_M[1])
     hit = within_1m(s.truth, tracks)
     views = np.asarray(s.truth.visible_views)
-    share = {f"within_1m_views{k}": float(hit[views >= k].mean()) if np.any(views >= k) else math.nan
-             for k in (0, 1, 2)}
-    return {"within_1m": share["within_1m_views1"], **share, "ids_per_drone": ids,
-            "max_ids_per_drone": max(ids.values()), "n_track_ids": ev.num_track_ids,
-            "median_err_band_m": float(np.median(p.distance_m[band])) if band.any() else math.nan,
-            "n_band": int(band.sum()), "rmse_m": ev.position_rmse_m, "mota": ev.mota, "idf1": ev.idf1,
-            "idsw": ev.num_switches}
+    share = {
+        f"within_1m_views{k}": float(hit[views >= k].mean()) if np.any(views >= k) else math.nan for k in (0, 1, 2)
+    }
+    return {
+        "within_1m": share["within_1m_views1"],
+        **share,
+        "ids_per_drone": ids,
+        "max_ids_per_drone": max(ids.values()),
+        "n_track_ids": ev.num_track_ids,
+        "median_err_band_m": float(np.median(p.distance_m[band])) if band.any() else math.nan,
+        "n_band": int(band.sum()),
+        "rmse_m": ev.position_rmse_m,
+        "mota": ev.mota,
+        "idf1": ev.idf1,
+        "idsw": ev.num_switches,
+    }
 
 
 def run_network_seed(name: str, seed: int) -> dict[str, Any]:
@@ -251,8 +293,14 @@ def run_network_seed(name: str, seed: int) -> dict[str, Any]:
     s = build_scenario(name, seed=seed)
     tracks, tracker_secs = track_default(s)
     oracle = scenario_oracle(s)
-    out = {"seed": seed, "scenario": name, **scenario_summary(s), **network_figures(s, tracks),
-           "oracle": network_figures(s, oracle), "tracker_secs": tracker_secs}
+    out = {
+        "seed": seed,
+        "scenario": name,
+        **scenario_summary(s),
+        **network_figures(s, tracks),
+        "oracle": network_figures(s, oracle),
+        "tracker_secs": tracker_secs,
+    }
     out["total_secs"] = time.perf_counter() - t_start
     return out
 
@@ -262,9 +310,19 @@ def run_overlay_seed(name: str, seed: int, option: tuple[str, float | None]) -> 
     s, how = overlay_scenario(name, seed, *option)
     tracks, tracker_secs = track_default(s)
     ev = evaluate(s.truth, tracks, origin_world=rig_centre(s.rig))  # evaluate's defaults: within 1 m
-    return {"seed": seed, "scenario": name, "overlay": how, "n_drones": int(np.unique(s.truth.drone_id).size),
-            "mota": ev.mota, "idf1": ev.idf1, "idsw": ev.num_switches, "rmse_m": ev.position_rmse_m,
-            "track_ids": ev.num_track_ids, "tracker_secs": tracker_secs, "total_secs": time.perf_counter() - t_start}
+    return {
+        "seed": seed,
+        "scenario": name,
+        "overlay": how,
+        "n_drones": int(np.unique(s.truth.drone_id).size),
+        "mota": ev.mota,
+        "idf1": ev.idf1,
+        "idsw": ev.num_switches,
+        "rmse_m": ev.position_rmse_m,
+        "track_ids": ev.num_track_ids,
+        "tracker_secs": tracker_secs,
+        "total_secs": time.perf_counter() - t_start,
+    }
 
 
 # --------------------------------------------------------------------------- the overlay
@@ -276,8 +334,10 @@ def overlay_scenario(name: str, seed: int, mode: str, duration_s: float | None =
     span = "" if duration_s is None else f", {duration_s:g} s"
     if mode in ("auto", "drones"):
         try:
-            return (build_scenario(name, seed=seed, n_drones=OVERLAY_COPIES, **length),
-                    f"n_drones={OVERLAY_COPIES}{span}")
+            return (
+                build_scenario(name, seed=seed, n_drones=OVERLAY_COPIES, **length),
+                f"n_drones={OVERLAY_COPIES}{span}",
+            )
         except InputError:  # the scenario takes no n_drones, or cannot place that many
             if mode == "drones":
                 raise
@@ -298,15 +358,28 @@ def overlay_copies(s, copies: int):
         off = k * n_frames // (2 * copies)
         keep_t = T.frame >= off
         shift_t = times[T.frame[keep_t]] - times[T.frame[keep_t] - off]
-        truth_parts.append({"frame": T.frame[keep_t] - off, "time_s": T.time_s[keep_t] - shift_t,
-                            "drone_id": T.drone_id[keep_t] + k * span, "position": T.position[keep_t],
-                            "velocity": T.velocity[keep_t], "visible_views": T.visible_views[keep_t]})
+        truth_parts.append(
+            {
+                "frame": T.frame[keep_t] - off,
+                "time_s": T.time_s[keep_t] - shift_t,
+                "drone_id": T.drone_id[keep_t] + k * span,
+                "position": T.position[keep_t],
+                "velocity": T.velocity[keep_t],
+                "visible_views": T.visible_views[keep_t],
+            }
+        )
         keep_d = (D.frame >= off) & ((D.truth_id >= 0) | (k == 0))
         shift_d = times[D.frame[keep_d]] - times[D.frame[keep_d] - off]
-        part = {"frame": D.frame[keep_d] - off, "time_s": D.time_s[keep_d] - shift_d, "camera": D.camera[keep_d],
-                "centers_px": D.centers_px[keep_d], "sizes_px": D.sizes_px[keep_d], "scores": D.scores[keep_d],
-                "truth_id": np.where(D.truth_id[keep_d] >= 0, D.truth_id[keep_d] + k * span, -1),
-                "merged_count": D.merged_count[keep_d]}
+        part = {
+            "frame": D.frame[keep_d] - off,
+            "time_s": D.time_s[keep_d] - shift_d,
+            "camera": D.camera[keep_d],
+            "centers_px": D.centers_px[keep_d],
+            "sizes_px": D.sizes_px[keep_d],
+            "scores": D.scores[keep_d],
+            "truth_id": np.where(D.truth_id[keep_d] >= 0, D.truth_id[keep_d] + k * span, -1),
+            "merged_count": D.merged_count[keep_d],
+        }
         if t_obs is not None:
             part["t_obs_s"] = np.asarray(t_obs)[keep_d] - shift_d
         det_parts.append(part)
@@ -343,7 +416,7 @@ def run_jobs(jobs: list[tuple], n_procs: int) -> tuple[dict[tuple, dict], dict[t
     results, errors = {}, {}
     pool = multiprocessing.get_context().Pool(n_procs, maxtasksperchild=10) if n_procs > 1 else None
     try:
-        for job, res, err in (pool.imap_unordered(_job, jobs) if pool else map(_job, jobs)):
+        for job, res, err in pool.imap_unordered(_job, jobs) if pool else map(_job, jobs):
             if err is None:
                 results[job[:3]] = res
             else:
@@ -364,9 +437,17 @@ def percentile(values: list[float], q: float) -> float:
 def summarise_random(rows: list[dict]) -> dict[str, Any]:
     """Median and worst decile over seeds of every figure (and of the oracle's)."""
     out: dict[str, Any] = {"n_seeds": len(rows)}
-    extra = [("oracle_mota", "low"), ("oracle_idf1", "low"), ("oracle_rmse_m", "high"), ("oracle_nees_median", "high"),
-             ("nees_mean", "high"), ("oracle_nees_mean", "high"), ("mota_1m", "low"), ("oracle_mota_1m", "low"),
-             ("idf1_1m", "low")]
+    extra = [
+        ("oracle_mota", "low"),
+        ("oracle_idf1", "low"),
+        ("oracle_rmse_m", "high"),
+        ("oracle_nees_median", "high"),
+        ("nees_mean", "high"),
+        ("oracle_nees_mean", "high"),
+        ("mota_1m", "low"),
+        ("oracle_mota_1m", "low"),
+        ("idf1_1m", "low"),
+    ]
     for key, worst in [(k, w) for k, _, w in RANDOM_FIGURES] + extra:
         vals = [r[key] for r in rows]
         out[key] = {"median": percentile(vals, 50), "worst_decile": percentile(vals, 10 if worst == "low" else 90)}
@@ -381,17 +462,27 @@ def mark(ok: bool | None) -> str:
     return "" if ok is None else ("PASS" if ok else "MISS")
 
 
-ORACLE_OF = {"mota": "oracle_mota", "idf1": "oracle_idf1", "rmse_m": "oracle_rmse_m",
-             "nees_median": "oracle_nees_median"}
+ORACLE_OF = {
+    "mota": "oracle_mota",
+    "idf1": "oracle_idf1",
+    "rmse_m": "oracle_rmse_m",
+    "nees_median": "oracle_nees_median",
+}
 
 
-def print_random_set(label: str, name: str, seeds: list[int], rows: list[dict], scoring: Scoring,
-                     verbose: bool) -> dict[str, Any]:
+def print_random_set(
+    label: str, name: str, seeds: list[int], rows: list[dict], scoring: Scoring, verbose: bool
+) -> dict[str, Any]:
     summ = summarise_random(rows)
-    how = (f"match within {scoring.match_m:g} m" if not scoring.match_frac else
-           f"match within max({scoring.match_m:g} m, {100 * scoring.match_frac:g} % of the far range)")
-    print(f"\n== {label}: {name}, seeds {_ranges(seeds)} ({len(rows)} ran), tracker at default settings;"
-          f" {how}, truth seen by < {scoring.min_views} cameras is don't-care")
+    how = (
+        f"match within {scoring.match_m:g} m"
+        if not scoring.match_frac
+        else f"match within max({scoring.match_m:g} m, {100 * scoring.match_frac:g} % of the far range)"
+    )
+    print(
+        f"\n== {label}: {name}, seeds {_ranges(seeds)} ({len(rows)} ran), tracker at default settings;"
+        f" {how}, truth seen by < {scoring.min_views} cameras is don't-care"
+    )
     if not rows:
         return summ
     print(f"  {'figure':34s} {'median':>8s} {'worst decile':>14s}   {'oracle med.':>11s} {'oracle w.d.':>11s}   target")
@@ -404,20 +495,26 @@ def print_random_set(label: str, name: str, seeds: list[int], rows: list[dict], 
     for key, title, worst in RANDOM_FIGURES:
         target, ok = _random_target(key, summ[key]["median"], summ[key]["worst_decile"])
         line(title, key, worst, ORACLE_OF.get(key), f"{target:<26s} {mark(ok)}")
-    line("NEES confirmed (mean over rows)", "nees_mean", "high", "oracle_nees_mean", "(consistent: mean 3, median 2.37)")
+    line(
+        "NEES confirmed (mean over rows)", "nees_mean", "high", "oracle_nees_mean", "(consistent: mean 3, median 2.37)"
+    )
     line("MOTA at 1 m, every visible row", "mota_1m", "low", "oracle_mota_1m", "(evaluate's defaults, for reference)")
     if verbose:
-        print(f"    {'seed':>5s} {'cams':>4s} {'drones':>6s} {'match':>6s} {'MOTA':>7s} {'IDF1':>7s} {'IDSW':>4s}"
-              f" {'/d-min':>7s} {'RMSE m':>8s} {'NEESmed':>7s} {'NEESavg':>7s} {'orMOTA':>7s} {'orRMSE':>8s}"
-              f" {'orNEES':>7s} {'ratio':>6s} {'MOTA1m':>7s} {'secs':>5s}")
+        print(
+            f"    {'seed':>5s} {'cams':>4s} {'drones':>6s} {'match':>6s} {'MOTA':>7s} {'IDF1':>7s} {'IDSW':>4s}"
+            f" {'/d-min':>7s} {'RMSE m':>8s} {'NEESmed':>7s} {'NEESavg':>7s} {'orMOTA':>7s} {'orRMSE':>8s}"
+            f" {'orNEES':>7s} {'ratio':>6s} {'MOTA1m':>7s} {'secs':>5s}"
+        )
         for r in sorted(rows, key=lambda r: r["seed"]):
-            print(f"    {r['seed']:>5d} {r['n_cameras']:>4d} {r['n_drones']:>6d} {r['match_m']:>6.1f}"
-                  f" {fmt(r['mota'], 4):>7s} {fmt(r['idf1'], 4):>7s} {r['idsw']:>4d}"
-                  f" {fmt(r['idsw_per_drone_min'], 3):>7s}"
-                  f" {fmt(r['rmse_m'], 4):>8s} {fmt(r['nees_median'], 2):>7s} {fmt(r['nees_mean'], 2):>7s}"
-                  f" {fmt(r['oracle_mota'], 4):>7s} {fmt(r['oracle_rmse_m'], 4):>8s}"
-                  f" {fmt(r['oracle_nees_median'], 2):>7s}"
-                  f" {fmt(r['rmse_ratio'], 2):>6s} {fmt(r['mota_1m'], 3):>7s} {r['total_secs']:>5.1f}")
+            print(
+                f"    {r['seed']:>5d} {r['n_cameras']:>4d} {r['n_drones']:>6d} {r['match_m']:>6.1f}"
+                f" {fmt(r['mota'], 4):>7s} {fmt(r['idf1'], 4):>7s} {r['idsw']:>4d}"
+                f" {fmt(r['idsw_per_drone_min'], 3):>7s}"
+                f" {fmt(r['rmse_m'], 4):>8s} {fmt(r['nees_median'], 2):>7s} {fmt(r['nees_mean'], 2):>7s}"
+                f" {fmt(r['oracle_mota'], 4):>7s} {fmt(r['oracle_rmse_m'], 4):>8s}"
+                f" {fmt(r['oracle_nees_median'], 2):>7s}"
+                f" {fmt(r['rmse_ratio'], 2):>6s} {fmt(r['mota_1m'], 3):>7s} {r['total_secs']:>5.1f}"
+            )
     return summ
 
 
@@ -432,29 +529,43 @@ def _random_target(key: str, med: float, wd: float) -> tuple[str, bool | None]:
 
 
 def print_network(label: str, name: str, rows: list[dict], overlay: list[dict], verbose: bool) -> None:
-    print(f"\n== {label}: {name}, seeds {_ranges([r['seed'] for r in rows])}, tracker at default settings"
-          " (match within 1 m)")
+    print(
+        f"\n== {label}: {name}, seeds {_ranges([r['seed'] for r in rows])}, tracker at default settings"
+        " (match within 1 m)"
+    )
     for r in sorted(rows, key=lambda r: r["seed"]):
         o = r["oracle"]
         band = r["median_err_band_m"]
-        print(f"  seed {r['seed']:>3d}: truth rows with a track within 1 m {100 * r['within_1m']:6.2f} %"
-              f" (oracle {100 * o['within_1m']:6.2f} %)   target >= 95 %  {mark(r['within_1m'] >= 0.95)}")
-        print(f"            (of rows seen by >= 2 cameras {100 * r['within_1m_views2']:.2f} %, of all rows"
-              f" {100 * r['within_1m_views0']:.2f} %; oracle {100 * o['within_1m_views2']:.2f} / "
-              f"{100 * o['within_1m_views0']:.2f} %)")
-        print(f"            track IDs matched per drone {r['ids_per_drone']} ({r['n_track_ids']} track IDs in all)"
-              f"   target 1  {mark(r['max_ids_per_drone'] == 1)}")
-        print(f"            median 3-D error at {CN_BAND_M[0]:g}-{CN_BAND_M[1]:g} m from the nearest camera"
-              f" {fmt(band, 3)} m (n={r['n_band']}; oracle {fmt(o['median_err_band_m'], 3)} m)"
-              f"   target <= 0.15 m  {mark(band <= 0.15 if math.isfinite(band) else None)}")
+        print(
+            f"  seed {r['seed']:>3d}: truth rows with a track within 1 m {100 * r['within_1m']:6.2f} %"
+            f" (oracle {100 * o['within_1m']:6.2f} %)   target >= 95 %  {mark(r['within_1m'] >= 0.95)}"
+        )
+        print(
+            f"            (of rows seen by >= 2 cameras {100 * r['within_1m_views2']:.2f} %, of all rows"
+            f" {100 * r['within_1m_views0']:.2f} %; oracle {100 * o['within_1m_views2']:.2f} / "
+            f"{100 * o['within_1m_views0']:.2f} %)"
+        )
+        print(
+            f"            track IDs matched per drone {r['ids_per_drone']} ({r['n_track_ids']} track IDs in all)"
+            f"   target 1  {mark(r['max_ids_per_drone'] == 1)}"
+        )
+        print(
+            f"            median 3-D error at {CN_BAND_M[0]:g}-{CN_BAND_M[1]:g} m from the nearest camera"
+            f" {fmt(band, 3)} m (n={r['n_band']}; oracle {fmt(o['median_err_band_m'], 3)} m)"
+            f"   target <= 0.15 m  {mark(band <= 0.15 if math.isfinite(band) else None)}"
+        )
         if verbose:
-            print(f"            MOTA {fmt(r['mota'], 4)} IDF1 {fmt(r['idf1'], 4)} RMSE {fmt(r['rmse_m'], 3)} m"
-                  f" (oracle MOTA {fmt(o['mota'], 4)}, RMSE {fmt(o['rmse_m'], 3)} m); {r['n_cameras']} cameras at"
-                  f" {[round(f, 2) for f in r['camera_fps']]} fps; {r['total_secs']:.0f} s")
+            print(
+                f"            MOTA {fmt(r['mota'], 4)} IDF1 {fmt(r['idf1'], 4)} RMSE {fmt(r['rmse_m'], 3)} m"
+                f" (oracle MOTA {fmt(o['mota'], 4)}, RMSE {fmt(o['rmse_m'], 3)} m); {r['n_cameras']} cameras at"
+                f" {[round(f, 2) for f in r['camera_fps']]} fps; {r['total_secs']:.0f} s"
+            )
     for r in sorted(overlay, key=lambda r: r["seed"]):
-        print(f"  overlay seed {r['seed']:>3d} ({r['overlay']}): MOTA {fmt(r['mota'], 4)}  IDF1 {fmt(r['idf1'], 4)}"
-              f"  IDSW {r['idsw']}  track IDs {r['track_ids']} for {r['n_drones']} drones"
-              f"  RMSE {fmt(r['rmse_m'], 3)} m")
+        print(
+            f"  overlay seed {r['seed']:>3d} ({r['overlay']}): MOTA {fmt(r['mota'], 4)}  IDF1 {fmt(r['idf1'], 4)}"
+            f"  IDSW {r['idsw']}  track IDs {r['track_ids']} for {r['n_drones']} drones"
+            f"  RMSE {fmt(r['rmse_m'], 3)} m"
+        )
 
 
 def _ranges(seeds: list[int]) -> str:
@@ -522,16 +633,32 @@ def main() -> None:
     ap.add_argument("--scenario", help=f"scenario of the seed sets (default {RANDOM!r}; 'maneuver' until it exists)")
     ap.add_argument("--network-scenario", default=CONSUMER, help=f"default {CONSUMER!r}")
     ap.add_argument("--no-network", action="store_true", help=f"skip the {CONSUMER} section")
-    ap.add_argument("--overlay", choices=("auto", "drones", "copies"), default="auto",
-                    help="overlay case: n_drones=4 when the scenario takes it (auto), or time-shifted copies")
-    ap.add_argument("--overlay-duration", type=float, default=OVERLAY_DURATION_S,
-                    help=f"length of the overlay flight, s (default {OVERLAY_DURATION_S:g}; 0: the scenario's own)")
-    ap.add_argument("--min-views", type=int, default=Scoring.min_views,
-                    help=f"random: truth rows seen by fewer cameras are don't-care (default {Scoring.min_views})")
-    ap.add_argument("--match-m", type=float, default=Scoring.match_m,
-                    help=f"random: match radius, m (default {Scoring.match_m:g})")
-    ap.add_argument("--match-frac", type=float,
-                    help="random: widen the radius to this share of the seed's far range (at least --match-m)")
+    ap.add_argument(
+        "--overlay",
+        choices=("auto", "drones", "copies"),
+        default="auto",
+        help="overlay case: n_drones=4 when the scenario takes it (auto), or time-shifted copies",
+    )
+    ap.add_argument(
+        "--overlay-duration",
+        type=float,
+        default=OVERLAY_DURATION_S,
+        help=f"length of the overlay flight, s (default {OVERLAY_DURATION_S:g}; 0: the scenario's own)",
+    )
+    ap.add_argument(
+        "--min-views",
+        type=int,
+        default=Scoring.min_views,
+        help=f"random: truth rows seen by fewer cameras are don't-care (default {Scoring.min_views})",
+    )
+    ap.add_argument(
+        "--match-m", type=float, default=Scoring.match_m, help=f"random: match radius, m (default {Scoring.match_m:g})"
+    )
+    ap.add_argument(
+        "--match-frac",
+        type=float,
+        help="random: widen the radius to this share of the seed's far range (at least --match-m)",
+    )
     args = ap.parse_args()
     t_start = time.perf_counter()
     started = provenance()
@@ -565,10 +692,18 @@ def main() -> None:
     for seeds in sets.values():
         jobs += [("random", name, s, scoring) for s in seeds]
     results, errors = run_jobs(jobs, args.jobs)
-    report: dict[str, Any] = {"benchmark": "bench_random", "quick": bool(args.quick), "provenance": started,
-                              "jobs": args.jobs, "git": git_state(), "scenario": name, "tracker_config": "TrackerConfig() (defaults)",
-                              "scoring": asdict(scoring),
-                              "sets": {}, "network": {}}
+    report: dict[str, Any] = {
+        "benchmark": "bench_random",
+        "quick": bool(args.quick),
+        "provenance": started,
+        "jobs": args.jobs,
+        "git": git_state(),
+        "scenario": name,
+        "tracker_config": "TrackerConfig() (defaults)",
+        "scoring": asdict(scoring),
+        "sets": {},
+        "network": {},
+    }
     for label, seeds in sets.items():
         rows = [results[("random", name, s)] for s in seeds if ("random", name, s) in results]
         summ = print_random_set(label, name, seeds, rows, scoring, args.verbose)
@@ -584,8 +719,10 @@ def main() -> None:
     work = sum(r.get("total_secs", 0.0) for r in results.values())
     git = report["git"]
     dirty = f" + uncommitted changes in {', '.join(git['dirty_files'])}" if git["dirty_files"] else ""
-    print(f"\nwall time {wall:.0f} s on {args.jobs} processes ({work:.0f} s of work in {len(results)} runs"
-          f"{f', {len(errors)} failed' if errors else ''}); commit {git['commit'][:10]}{dirty}")
+    print(
+        f"\nwall time {wall:.0f} s on {args.jobs} processes ({work:.0f} s of work in {len(results)} runs"
+        f"{f', {len(errors)} failed' if errors else ''}); commit {git['commit'][:10]}{dirty}"
+    )
     report["wall_secs"], report["errors"] = wall, {str(k): v for k, v in errors.items()}
     if args.json:
         Path(args.json).write_text(json.dumps(_jsonable(report), indent=1) + "\n", encoding="utf-8")

@@ -70,8 +70,9 @@ and tracker functions).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -120,8 +121,15 @@ class OracleConfig:
     iekf_iterations: int = TrackerConfig().iekf_iterations
 
     def __post_init__(self) -> None:
-        for name in ("accel_std_mps2", "init_speed_std_mps", "pair_window_s", "prior_scale", "max_coast_secs",
-                     "adaptive_nis_factor", "max_speed_mps"):
+        for name in (
+            "accel_std_mps2",
+            "init_speed_std_mps",
+            "pair_window_s",
+            "prior_scale",
+            "max_coast_secs",
+            "adaptive_nis_factor",
+            "max_speed_mps",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InputError(f"oracle config {name}: must be a finite number > 0, got {value!r}")
@@ -162,8 +170,9 @@ class PixelNoise:
         if not np.all(np.isfinite(sigma) & (sigma > 0)):
             raise InputError(f"pixel noise sigma_px must be finite and > 0 for every camera, got {sigma.tolist()}")
         if not np.all((frac >= 0) & (frac < 1) & np.isfinite(scale) & (scale >= 1)):
-            raise InputError(f"pixel noise outliers need 0 <= fraction < 1 and scale >= 1, got {frac.tolist()}, "
-                             f"{scale.tolist()}")
+            raise InputError(
+                f"pixel noise outliers need 0 <= fraction < 1 and scale >= 1, got {frac.tolist()}, {scale.tolist()}"
+            )
         object.__setattr__(self, "sigma_px", sigma)
         object.__setattr__(self, "outlier_fraction", frac)
         object.__setattr__(self, "outlier_scale", scale)
@@ -194,18 +203,26 @@ def scenario_pixel_noise(scenario: Any) -> PixelNoise:
     cams = meta.get("cameras")
     if isinstance(cams, Sequence) and not isinstance(cams, str) and all(isinstance(c, Mapping) for c in cams):
         cams = {c.get("name"): c for c in cams}
-    if isinstance(cams, Mapping) and all(isinstance(cams.get(n), Mapping) and cams[n].get("pixel_sigma_px") is not None
-                                         for n in names):
-        return PixelNoise(np.array([float(cams[n]["pixel_sigma_px"]) for n in names]),
-                          np.array([float(cams[n].get("outlier_fraction") or 0.0) for n in names]),
-                          np.array([float(cams[n].get("outlier_scale") or 1.0) for n in names]))
-    for c in (meta.get("pixel_sigma_px_by_camera"), params.get("pixel_sigma_px_by_camera"),
-              params.get("pixel_sigma_px")):
+    if isinstance(cams, Mapping) and all(
+        isinstance(cams.get(n), Mapping) and cams[n].get("pixel_sigma_px") is not None for n in names
+    ):
+        return PixelNoise(
+            np.array([float(cams[n]["pixel_sigma_px"]) for n in names]),
+            np.array([float(cams[n].get("outlier_fraction") or 0.0) for n in names]),
+            np.array([float(cams[n].get("outlier_scale") or 1.0) for n in names]),
+        )
+    for c in (
+        meta.get("pixel_sigma_px_by_camera"),
+        params.get("pixel_sigma_px_by_camera"),
+        params.get("pixel_sigma_px"),
+    ):
         sig = _sigmas_from(c, names)
         if sig is not None:
             return PixelNoise(sig)
-    raise InputError(f"scenario {meta.get('scenario')!r}: no pixel noise in meta (looked for cameras[].pixel_sigma_px,"
-                     " pixel_sigma_px_by_camera, params.pixel_sigma_px)")
+    raise InputError(
+        f"scenario {meta.get('scenario')!r}: no pixel noise in meta (looked for cameras[].pixel_sigma_px,"
+        " pixel_sigma_px_by_camera, params.pixel_sigma_px)"
+    )
 
 
 def scenario_pixel_sigmas(scenario: Any) -> np.ndarray:
@@ -248,8 +265,13 @@ def observation_times(detections: Any) -> np.ndarray:
 
 def scenario_oracle(scenario: Any, *, config: OracleConfig | None = None) -> dict[str, np.ndarray]:
     """:func:`oracle_tracks` of a ``scenarios.catalog.Scenario``, with its true noise and clock."""
-    return oracle_tracks(scenario.rig, scenario.detections, frame_times_s=scenario_frame_times(scenario),
-                         pixel_sigma_px=scenario_pixel_noise(scenario), config=config)
+    return oracle_tracks(
+        scenario.rig,
+        scenario.detections,
+        frame_times_s=scenario_frame_times(scenario),
+        pixel_sigma_px=scenario_pixel_noise(scenario),
+        config=config,
+    )
 
 
 # ----------------------------------------------------------------------------- the filter
@@ -475,10 +497,17 @@ class _FilterBank:
         if not everything:
             var = np.where(valid, var, 1.0)  # (missing views carry no information either way)
         R = np.zeros((n, 2 * k, 2 * k))
-        R.reshape(n, -1)[:, ::2 * k + 1] = np.repeat(var, 2, axis=1)  # the diagonal
+        R.reshape(n, -1)[:, :: 2 * k + 1] = np.repeat(var, 2, axis=1)  # the diagonal
         x_post, P_post, nis = kalman.iterated_update(
-            x_pred, P_pred, z.reshape(n, 2 * k), measure, R, valid=None if everything else np.repeat(valid, 2, axis=1),
-            first=(h0, J0), iterations=cfg.iekf_iterations)
+            x_pred,
+            P_pred,
+            z.reshape(n, 2 * k),
+            measure,
+            R,
+            valid=None if everything else np.repeat(valid, 2, axis=1),
+            first=(h0, J0),
+            iterations=cfg.iekf_iterations,
+        )
         dof = 2 * valid.sum(axis=1)
         inside = nis <= self.gate[dof]
         if inside.all():
@@ -502,8 +531,9 @@ class _FilterBank:
         if lost.any():
             self._drop(rows[lost])
 
-    def _noise_component(self, cams: np.ndarray, z: np.ndarray, valid: np.ndarray, h: np.ndarray, J: np.ndarray,
-                         P: np.ndarray) -> np.ndarray:
+    def _noise_component(
+        self, cams: np.ndarray, z: np.ndarray, valid: np.ndarray, h: np.ndarray, J: np.ndarray, P: np.ndarray
+    ) -> np.ndarray:
         """(n, k) variance factor of each detection: 1 (core) or ``outlier_scale²`` (wide), the
         component with the larger posterior probability given the detection's innovation."""
         n, k = valid.shape
@@ -553,10 +583,22 @@ class _FilterBank:
 
     def columns(self, drone_ids: np.ndarray) -> dict[str, np.ndarray]:
         if not self.out:
-            return {"frame": np.zeros(0, np.int64), "time_s": np.zeros(0), "track_id": np.zeros(0, np.int64),
-                    "position": np.zeros((0, 3)), "velocity": np.zeros((0, 3)), "status": np.zeros(0, dtype="<U9"),
-                    "covariance": np.zeros((0, 3, 3))}
+            return {
+                "frame": np.zeros(0, np.int64),
+                "time_s": np.zeros(0),
+                "track_id": np.zeros(0, np.int64),
+                "position": np.zeros((0, 3)),
+                "velocity": np.zeros((0, 3)),
+                "status": np.zeros(0, dtype="<U9"),
+                "covariance": np.zeros((0, 3, 3)),
+            }
         f, t, rows, x, P, upd = (np.concatenate(c) for c in zip(*self.out))
-        return {"frame": f.astype(np.int64), "time_s": t.astype(float), "track_id": drone_ids[rows].astype(np.int64),
-                "position": x[:, :3], "velocity": x[:, 3:], "status": np.where(upd, "confirmed", "coasting"),
-                "covariance": P}
+        return {
+            "frame": f.astype(np.int64),
+            "time_s": t.astype(float),
+            "track_id": drone_ids[rows].astype(np.int64),
+            "position": x[:, :3],
+            "velocity": x[:, 3:],
+            "status": np.where(upd, "confirmed", "coasting"),
+            "covariance": P,
+        }

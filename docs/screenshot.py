@@ -33,7 +33,9 @@ def synthetic_recording(path: Path, *, n_drones: int = 25, seconds: float = 8.0,
     from swarmtrack.rerun import RerunSink
 
     rig = demo_rig(fps=fps)
-    frames = synthetic_frames(rig, n_drones=n_drones, n_frames=int(seconds * fps), fps=fps, rng=np.random.default_rng(3))
+    frames = synthetic_frames(
+        rig, n_drones=n_drones, n_frames=int(seconds * fps), fps=fps, rng=np.random.default_rng(3)
+    )
     with RerunSink(rig, mode="file", path=path) as sink:
         for det, res in frames:
             sink.log_frame(det, res)

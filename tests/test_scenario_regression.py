@@ -19,8 +19,9 @@ from tracker.multi_tracker import MultiDroneTracker
 def _run(name: str, seed: int, config: dict | None = None, **overrides):
     s = build_scenario(name, seed=seed, **overrides)
     params = s.meta["params"]
-    frames = frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=params["fps"],
-                               dropped=s.meta["dropped_frames"])
+    frames = frames_from_table(
+        s.rig, s.detections, n_frames=s.meta["n_frames"], fps=params["fps"], dropped=s.meta["dropped_frames"]
+    )
     tracker = MultiDroneTracker(s.rig, TrackerConfig(**(config or {})))  # default settings: noise estimated
     results = list(tracker.run(frames))
     centre = np.mean([c.center_world for c in s.rig.cameras], axis=0)
@@ -116,8 +117,9 @@ def test_consumer_network_keeps_one_id_and_a_metre_where_two_cameras_see_the_dro
 @pytest.mark.parametrize("sigma", [0.5, 3.0])
 def test_the_pixel_noise_estimate_finds_the_detectors_noise(sigma: float) -> None:
     s = build_scenario("swarm-50", seed=1, pixel_sigma_px=sigma)  # 30 s: the estimate starts at 2 px
-    frames = frames_from_table(s.rig, s.detections, n_frames=s.meta["n_frames"], fps=s.meta["params"]["fps"],
-                               dropped=s.meta["dropped_frames"])
+    frames = frames_from_table(
+        s.rig, s.detections, n_frames=s.meta["n_frames"], fps=s.meta["params"]["fps"], dropped=s.meta["dropped_frames"]
+    )
     tracker = MultiDroneTracker(s.rig, TrackerConfig())  # starts from 2 px, knows nothing
     for f in frames:
         tracker.step(f)

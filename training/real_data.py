@@ -102,7 +102,7 @@ def mine(clips_root: Path, model: Path, out: Path, *, seed: int, conf: float, th
     out.mkdir(parents=True, exist_ok=True)
     written = 0
     for clip in list_clips(clips_root, seed)["train"]:
-        for k, frame in enumerate(clip.frames[::every]):
+        for frame in clip.frames[::every]:
             image, drones = load_frame(frame)
             boxes = negative_boxes(det.detect([image])[0].boxes_xyxy_px, drones)
             boxes = np.concatenate([boxes, lookalikes(frame, image.shape[1], image.shape[0])])
@@ -135,7 +135,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.step == "clips":
             print(f"{write_clips(args.frames, args.clip_regex, args.out, args.source)} clips -> {args.out}")
         else:
-            n = mine(args.clips, args.model, args.out, seed=args.seed, conf=args.conf, threads=args.threads, every=args.every)
+            n = mine(
+                args.clips, args.model, args.out, seed=args.seed, conf=args.conf, threads=args.threads, every=args.every
+            )
             print(f"{n} hard-negative patches -> {args.out}")
     except DetectionError as err:
         print(f"real_data: error: {err}", file=sys.stderr)

@@ -81,16 +81,31 @@ class Synth:
         spans = np.exp(rng.uniform(np.log(4), np.log(70), n))
         centers = rng.uniform(0.05, 0.95, (n, 2)) * self.imgsz
         depths = rng.uniform(30, 1500, n)
-        looks = [Lookalike(str(rng.choice(LOOKALIKE_KINDS)), tuple(rng.uniform(0.05, 0.95, 2) * self.imgsz),
-                           float(np.exp(rng.uniform(np.log(6), np.log(80)))), float(rng.uniform(-0.5, 0.5)))
-                 for _ in range(int(rng.integers(0, 4)))]
-        frame = render_frame(scene, centers, spans, depths, rng, lookalikes=looks, blur_px=float(rng.choice([0, 0, 0.7])))
+        looks = [
+            Lookalike(
+                str(rng.choice(LOOKALIKE_KINDS)),
+                tuple(rng.uniform(0.05, 0.95, 2) * self.imgsz),
+                float(np.exp(rng.uniform(np.log(6), np.log(80)))),
+                float(rng.uniform(-0.5, 0.5)),
+            )
+            for _ in range(int(rng.integers(0, 4)))
+        ]
+        frame = render_frame(
+            scene, centers, spans, depths, rng, lookalikes=looks, blur_px=float(rng.choice([0, 0, 0.7]))
+        )
         keep = (frame.visible_fraction > 0.4) & np.all(np.isfinite(frame.boxes_xyxy_px), axis=1)
         return frame.image, frame.boxes_xyxy_px[keep]
 
 
-def augment(image: np.ndarray, boxes: np.ndarray, imgsz: int, rng: np.random.Generator, sky: np.ndarray | None,
-            *, rescale: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def augment(
+    image: np.ndarray,
+    boxes: np.ndarray,
+    imgsz: int,
+    rng: np.random.Generator,
+    sky: np.ndarray | None,
+    *,
+    rescale: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
     """Letterbox to ``imgsz`` at a random scale and place (small far drones), flip, colour, blur, noise."""
     boxed, lb = letterbox(image, (imgsz, imgsz))
     b = np.concatenate([lb.to_input(boxes[:, :2]), lb.to_input(boxes[:, 2:])], axis=1) if len(boxes) else boxes
@@ -99,7 +114,7 @@ def augment(image: np.ndarray, boxes: np.ndarray, imgsz: int, rng: np.random.Gen
         small = cv2.resize(boxed, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         canvas = sky.copy() if sky is not None else np.full_like(boxed, 114)
         ox, oy = (int(rng.integers(0, imgsz - small.shape[1] + 1)), int(rng.integers(0, imgsz - small.shape[0] + 1)))
-        canvas[oy:oy + small.shape[0], ox:ox + small.shape[1]] = small
+        canvas[oy : oy + small.shape[0], ox : ox + small.shape[1]] = small
         boxed, b = canvas, b * scale + (ox, oy, ox, oy)
     if rng.random() < 0.5:
         boxed = boxed[:, ::-1].copy()
@@ -141,7 +156,7 @@ class ModelConfig:
     widths: tuple[int, ...] = (16, 32, 64, 96, 128)  # stem, /4, /8, /16, /32
 
     @staticmethod
-    def tiny() -> "ModelConfig":
+    def tiny() -> ModelConfig:
         return ModelConfig((8, 16, 16, 24, 32))
 
 
@@ -181,8 +196,11 @@ class DroneNet(nn.Module):
 
 def cell_centres(h: int, w: int, stride: int, device: torch.device | None = None) -> torch.Tensor:
     """(2, h * w) cell centres in input pixels, row-major, on ``device`` (None: CPU)."""
-    ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float32, device=device),
-                            torch.arange(w, dtype=torch.float32, device=device), indexing="ij")
+    ys, xs = torch.meshgrid(
+        torch.arange(h, dtype=torch.float32, device=device),
+        torch.arange(w, dtype=torch.float32, device=device),
+        indexing="ij",
+    )
     return torch.stack([xs.reshape(-1), ys.reshape(-1)]) * stride + stride / 2
 
 
@@ -207,7 +225,9 @@ def assign(gt: torch.Tensor, centres: torch.Tensor, stride: int, size_range: tup
     side = torch.maximum(gt[:, 2] - gt[:, 0], gt[:, 3] - gt[:, 1])
     ok = (side >= size_range[0]) & (side < size_range[1])
     gc = (gt[:, :2] + gt[:, 2:]) / 2
-    near = (torch.abs(centres[0][None] - gc[:, 0:1]) < 1.5 * stride) & (torch.abs(centres[1][None] - gc[:, 1:2]) < 1.5 * stride)
+    near = (torch.abs(centres[0][None] - gc[:, 0:1]) < 1.5 * stride) & (
+        torch.abs(centres[1][None] - gc[:, 1:2]) < 1.5 * stride
+    )
     near &= ok[:, None]
     area = ((gt[:, 2] - gt[:, 0]) * (gt[:, 3] - gt[:, 1]))[:, None].expand_as(near)
     cost = torch.where(near, area, torch.full_like(area, float("inf")))
@@ -222,8 +242,9 @@ def giou_loss(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     ih = (torch.minimum(a[:, 3], b[:, 3]) - torch.maximum(a[:, 1], b[:, 1])).clamp(min=0)
     inter = iw * ih
     union = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1]) + (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1]) - inter
-    hull = (torch.maximum(a[:, 2], b[:, 2]) - torch.minimum(a[:, 0], b[:, 0])) * \
-           (torch.maximum(a[:, 3], b[:, 3]) - torch.minimum(a[:, 1], b[:, 1]))
+    hull = (torch.maximum(a[:, 2], b[:, 2]) - torch.minimum(a[:, 0], b[:, 0])) * (
+        torch.maximum(a[:, 3], b[:, 3]) - torch.minimum(a[:, 1], b[:, 1])
+    )
     iou = inter / union.clamp(min=1e-6)
     return 1 - (iou - (hull - union) / hull.clamp(min=1e-6))
 
@@ -260,7 +281,7 @@ def collage(photos: list[Path], imgsz: int, rng: np.random.Generator, sky: np.nd
         small = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         h, w = small.shape[:2]
         ox, oy = int(rng.integers(0, imgsz - w + 1)), int(rng.integers(0, imgsz - h + 1))
-        canvas[oy:oy + h, ox:ox + w] = small
+        canvas[oy : oy + h, ox : ox + w] = small
         b = boxes * scale + (ox, oy, ox, oy)
         if out:  # boxes the new photo covers are gone
             prev = np.concatenate(out)
@@ -271,7 +292,9 @@ def collage(photos: list[Path], imgsz: int, rng: np.random.Generator, sky: np.nd
     return augment(canvas, boxes, imgsz, rng, None, rescale=False)
 
 
-def real_crop(image: np.ndarray, boxes: np.ndarray, imgsz: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def real_crop(
+    image: np.ndarray, boxes: np.ndarray, imgsz: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """An ``imgsz`` square of a real frame at full resolution (small far drones stay small), centred
     near a random drone half of the time; boxes less than 60 % inside are dropped."""
     h, w = image.shape[:2]
@@ -283,7 +306,7 @@ def real_crop(image: np.ndarray, boxes: np.ndarray, imgsz: int, rng: np.random.G
             c = rng.uniform((0, 0), (w, h))
         x0 = int(np.clip(c[0] - imgsz / 2, 0, max(w - imgsz, 0)))
         y0 = int(np.clip(c[1] - imgsz / 2, 0, max(h - imgsz, 0)))
-        image = image[y0:y0 + imgsz, x0:x0 + imgsz]
+        image = image[y0 : y0 + imgsz, x0 : x0 + imgsz]
         if len(boxes):
             b = boxes - (x0, y0, x0, y0)
             clipped = np.clip(b, 0, (image.shape[1], image.shape[0], image.shape[1], image.shape[0]))
@@ -302,22 +325,31 @@ def paste_negatives(image: np.ndarray, boxes: np.ndarray, patches: list[Path], r
             continue
         ph, pw = patch.shape[:2]
         x, y = int(rng.integers(0, out.shape[1] - pw)), int(rng.integers(0, out.shape[0] - ph))
-        if len(boxes) and np.any((boxes[:, 0] < x + pw) & (boxes[:, 2] > x) & (boxes[:, 1] < y + ph) & (boxes[:, 3] > y)):
+        if len(boxes) and np.any(
+            (boxes[:, 0] < x + pw) & (boxes[:, 2] > x) & (boxes[:, 1] < y + ph) & (boxes[:, 3] > y)
+        ):
             continue
-        out[y:y + ph, x:x + pw] = patch
+        out[y : y + ph, x : x + pw] = patch
     return out
 
 
-def sample_item(photos: list[Path], synth: Synth, args: argparse.Namespace, rng: np.random.Generator,
-                real: list[Path] | None = None, negatives: list[Path] | None = None) -> tuple:
+def sample_item(
+    photos: list[Path],
+    synth: Synth,
+    args: argparse.Namespace,
+    rng: np.random.Generator,
+    real: list[Path] | None = None,
+    negatives: list[Path] | None = None,
+) -> tuple:
     image, boxes = _sample(photos, synth, args, rng, real or [])
     if negatives and rng.random() < args.neg_frac:
         image = paste_negatives(image, boxes, negatives, rng)
     return image, boxes
 
 
-def _sample(photos: list[Path], synth: Synth, args: argparse.Namespace, rng: np.random.Generator,
-            real: list[Path]) -> tuple:
+def _sample(
+    photos: list[Path], synth: Synth, args: argparse.Namespace, rng: np.random.Generator, real: list[Path]
+) -> tuple:
     if real and rng.random() < args.real_frac:
         image, boxes = load_frame(real[int(rng.integers(len(real)))])
         return real_crop(image, boxes, args.imgsz, rng)
@@ -346,13 +378,31 @@ class Ema:
                     self.state[k].copy_(v)
 
 
-def save_checkpoint(path: Path, model: nn.Module, ema: Ema, opt: torch.optim.Optimizer, epoch: int,
-                    rng: np.random.Generator, args, devices: list[str]) -> None:
+def save_checkpoint(
+    path: Path,
+    model: nn.Module,
+    ema: Ema,
+    opt: torch.optim.Optimizer,
+    epoch: int,
+    rng: np.random.Generator,
+    args,
+    devices: list[str],
+) -> None:
     """Everything a resumed run needs, and ``devices``: the hardware every part of the run used (model card)."""
     tmp = path.with_suffix(".tmp")
-    torch.save({"model": model.state_dict(), "ema": ema.state, "opt": opt.state_dict(), "epoch": epoch,
-                "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "args": vars(args),
-                "devices": devices}, tmp)
+    torch.save(
+        {
+            "model": model.state_dict(),
+            "ema": ema.state,
+            "opt": opt.state_dict(),
+            "epoch": epoch,
+            "rng": rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+            "args": vars(args),
+            "devices": devices,
+        },
+        tmp,
+    )
     tmp.replace(path)
 
 
@@ -407,7 +457,9 @@ def train(args: argparse.Namespace) -> Path:
         print(f"resumed from {ckpt} at epoch {start}", flush=True)
     if device_label(device) not in devices:
         devices.append(device_label(device))
-    real = [f for clip in list_clips(Path(args.real), args.real_seed)["train"] for f in clip.frames] if args.real else []
+    real = (
+        [f for clip in list_clips(Path(args.real), args.real_seed)["train"] for f in clip.frames] if args.real else []
+    )
     negatives = sorted(Path(args.negatives).glob("*.png")) if args.negatives else []
     if args.real or args.negatives:
         print(f"real training frames: {len(real)}; hard-negative patches: {len(negatives)}", flush=True)
@@ -419,7 +471,9 @@ def train(args: argparse.Namespace) -> Path:
             k = epoch * args.steps_per_epoch + step
             for g in opt.param_groups:  # cosine decay with a short warm-up
                 g["lr"] = args.lr * min(1.0, (k + 1) / 100) * 0.5 * (1 + math.cos(math.pi * k / max(total_steps, 1)))
-            images, targets = make_batch([sample_item(photos, synth, args, rng, real, negatives) for _ in range(args.batch)])
+            images, targets = make_batch(
+                [sample_item(photos, synth, args, rng, real, negatives) for _ in range(args.batch)]
+            )
             loss, parts = loss_fn(model, images.to(device), [t.to(device) for t in targets])
             opt.zero_grad()
             loss.backward()
@@ -427,7 +481,10 @@ def train(args: argparse.Namespace) -> Path:
             opt.step()
             ema.update(model, k + 1)
             if step % args.log_every == 0:
-                print(f"epoch {epoch} step {step} loss {float(loss.detach()):.3f} {parts} {time.perf_counter() - t0:.0f}s", flush=True)
+                print(
+                    f"epoch {epoch} step {step} loss {float(loss.detach()):.3f} {parts} {time.perf_counter() - t0:.0f}s",
+                    flush=True,
+                )
         save_checkpoint(ckpt, model, ema, opt, epoch, rng, args, devices)
         if args.val_every and ((epoch + 1) % args.val_every == 0 or epoch + 1 == args.epochs):
             onnx_path = export_onnx(ckpt, out / "val.onnx", args, "validation")
@@ -451,12 +508,26 @@ def export_onnx(ckpt: Path, path: Path, args: argparse.Namespace, command: str) 
     path.parent.mkdir(parents=True, exist_ok=True)
     dummy = torch.zeros(1, 3, args.imgsz, args.imgsz)
     tmp = path.with_name(path.name + ".tmp")
-    torch.onnx.export(model, dummy, str(tmp), input_names=["images"], output_names=["output0"], opset_version=17,
-                      dynamic_axes={"images": {0: "batch", 2: "height", 3: "width"}, "output0": {0: "batch", 2: "anchors"}},
-                      dynamo=False)
+    torch.onnx.export(
+        model,
+        dummy,
+        str(tmp),
+        input_names=["images"],
+        output_names=["output0"],
+        opset_version=17,
+        dynamic_axes={"images": {0: "batch", 2: "height", 3: "width"}, "output0": {0: "batch", 2: "anchors"}},
+        dynamo=False,
+    )
     m = onnx.load(str(tmp))
-    meta = {"names": "{0: 'drone'}", "swarmtrack_layout": "yolov8", "imgsz": str([args.imgsz, args.imgsz]),
-            "stride": "32", "task": "detect", "training_command": command, "epochs": str(state["epoch"] + 1)}
+    meta = {
+        "names": "{0: 'drone'}",
+        "swarmtrack_layout": "yolov8",
+        "imgsz": str([args.imgsz, args.imgsz]),
+        "stride": "32",
+        "task": "detect",
+        "training_command": command,
+        "epochs": str(state["epoch"] + 1),
+    }
     onnx.helper.set_model_props(m, meta)
     onnx.save(m, str(tmp))
     tmp.replace(path)
@@ -479,10 +550,14 @@ def evaluate(onnx_path: Path, args: argparse.Namespace) -> dict:
     """mAP@0.5 on the drone-net test split, and recall/precision on fresh rendered scenes (drones >= 10 px)."""
     det = OnnxYoloDetector(onnx_path, conf=0.001, imgsz=args.eval_imgsz or args.imgsz, threads=args.threads)
     test = list_drone_net(Path(args.drone_net), args.seed)["test"][: args.max_test or None]
-    plain = OnnxYoloDetector(onnx_path, conf=0.001, imgsz=args.eval_imgsz or args.imgsz, threads=args.threads,
-                             suppress_centred_inside=False)
-    result = {"drone_net_test_images": len(test), "drone_net_test_map50": drone_net_map(det, test),
-              "drone_net_test_map50_plain_nms": drone_net_map(plain, test)}
+    plain = OnnxYoloDetector(
+        onnx_path, conf=0.001, imgsz=args.eval_imgsz or args.imgsz, threads=args.threads, suppress_centred_inside=False
+    )
+    result = {
+        "drone_net_test_images": len(test),
+        "drone_net_test_map50": drone_net_map(det, test),
+        "drone_net_test_map50_plain_nms": drone_net_map(plain, test),
+    }
     rng = np.random.default_rng(args.seed + 1000)  # scenes the model never saw
     synth, counts = Synth(args.imgsz, rng, pool=4), MatchCounts()
     confident = OnnxYoloDetector(onnx_path, conf=0.25, imgsz=args.imgsz, threads=args.threads)
@@ -490,7 +565,9 @@ def evaluate(onnx_path: Path, args: argparse.Namespace) -> dict:
         image, gt = synth.sample()
         counted = np.maximum(gt[:, 2] - gt[:, 0], gt[:, 3] - gt[:, 1]) >= 10  # smaller drones are don't-care
         counts.add(confident.detect([image])[0].boxes_xyxy_px, gt, counted)
-    result.update(rendered_frames=args.synthetic_eval, rendered_recall=counts.recall, rendered_precision=counts.precision)
+    result.update(
+        rendered_frames=args.synthetic_eval, rendered_recall=counts.recall, rendered_precision=counts.precision
+    )
     return result
 
 
@@ -538,21 +615,39 @@ drones below ~8 px at the network input are out of scope (use `--detector blob` 
 """
 
 
-def write_card(path: Path, onnx_path: Path, metrics: dict, args: argparse.Namespace, command: str, n_train: int,
-               devices: list[str]) -> None:
+def write_card(
+    path: Path, onnx_path: Path, metrics: dict, args: argparse.Namespace, command: str, n_train: int, devices: list[str]
+) -> None:
     model = new_model(args)
     real_line = "none (drone-net photos and rendered scenes only)."
     if args.real:
         n_real = sum(len(c.frames) for c in list_clips(Path(args.real), args.real_seed)["train"])
-        real_line = (f"{n_real} frames of the training clips of `{args.real}` (split by clip, seed {args.real_seed}; "
-                     f"{args.real_frac:.0%} of samples; licences in each clip's source.txt)")
+        real_line = (
+            f"{n_real} frames of the training clips of `{args.real}` (split by clip, seed {args.real_seed}; "
+            f"{args.real_frac:.0%} of samples; licences in each clip's source.txt)"
+        )
     if args.negatives:
-        real_line += f"; hard negatives: {len(list(Path(args.negatives).glob('*.png')))} patches from `{args.negatives}`"
-    text = CARD.format(model=onnx_path.as_posix(), size_mb=onnx_path.stat().st_size / 2**20, imgsz=args.imgsz,
-                       params=sum(p.numel() for p in model.parameters()), width="tiny" if args.tiny else "default",
-                       date=time.strftime("%Y-%m-%d"), epochs=args.epochs, steps=args.steps_per_epoch, batch=args.batch,
-                       seed=args.seed, n_train=n_train, synthetic_frac=args.synthetic_frac, command=command,
-                       real_line=real_line, devices=" and ".join(devices) or "CPU", **metrics)
+        real_line += (
+            f"; hard negatives: {len(list(Path(args.negatives).glob('*.png')))} patches from `{args.negatives}`"
+        )
+    text = CARD.format(
+        model=onnx_path.as_posix(),
+        size_mb=onnx_path.stat().st_size / 2**20,
+        imgsz=args.imgsz,
+        params=sum(p.numel() for p in model.parameters()),
+        width="tiny" if args.tiny else "default",
+        date=time.strftime("%Y-%m-%d"),
+        epochs=args.epochs,
+        steps=args.steps_per_epoch,
+        batch=args.batch,
+        seed=args.seed,
+        n_train=n_train,
+        synthetic_frac=args.synthetic_frac,
+        command=command,
+        real_line=real_line,
+        devices=" and ".join(devices) or "CPU",
+        **metrics,
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
 
@@ -592,7 +687,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    command = "python training/train_detector.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    command = "python training/train_detector.py " + " ".join(
+        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
+    )
     ckpt = train(args)
     out = Path(args.out)
     onnx_path = export_onnx(ckpt, Path(args.export) if args.export else out / "drone_detector.onnx", args, command)
@@ -601,8 +698,9 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps(metrics, indent=2))
     n_train = len(list_drone_net(Path(args.drone_net), args.seed)["train"][: args.max_images or None])
     devices = torch.load(ckpt, map_location="cpu", weights_only=False).get("devices", ["CPU"])
-    write_card(Path(args.card) if args.card else out / "model_card.md", onnx_path, metrics, args, command, n_train,
-               devices)
+    write_card(
+        Path(args.card) if args.card else out / "model_card.md", onnx_path, metrics, args, command, n_train, devices
+    )
     return 0
 
 

@@ -24,8 +24,13 @@ FPS = 30.0
 SIGMA_PX = 1.0
 
 
-def straight_line_flight(seed: int, *, n_frames: int = 300, t_obs_offsets_s: tuple[float, float] | None = None,
-                         outliers: tuple[float, float] = (0.0, 1.0)):
+def straight_line_flight(
+    seed: int,
+    *,
+    n_frames: int = 300,
+    t_obs_offsets_s: tuple[float, float] | None = None,
+    outliers: tuple[float, float] = (0.0, 1.0),
+):
     """Two drones on straight lines at 1 m/s, 9-12 m from a 1 m stereo pair (f 960 px), 1 px
     noise, every drone detected in every frame, one clutter point per image. With
     ``t_obs_offsets_s`` each camera exposes at its own offset from the frame time (the
@@ -56,12 +61,23 @@ def straight_line_flight(seed: int, *, n_frames: int = 300, t_obs_offsets_s: tup
                 det["truth_id"].append(d if d < 2 else -1)
                 det["t_obs_s"].append(t_obs)
     n = len(det["frame"])
-    table = DetectionTable(frame=np.array(det["frame"]), time_s=np.array(det["time_s"]), camera=np.array(det["camera"]),
-                           centers_px=np.array(det["centers_px"]), sizes_px=np.full((n, 2), 10.0),
-                           scores=np.ones(n), truth_id=np.array(det["truth_id"]))
-    truth = TruthTable(frame=np.array([r[0] for r in truth_rows]), time_s=np.array([r[1] for r in truth_rows]),
-                       drone_id=np.array([r[2] for r in truth_rows]), position=np.array([r[3] for r in truth_rows]),
-                       velocity=np.array([r[4] for r in truth_rows]), visible_views=np.full(len(truth_rows), 2))
+    table = DetectionTable(
+        frame=np.array(det["frame"]),
+        time_s=np.array(det["time_s"]),
+        camera=np.array(det["camera"]),
+        centers_px=np.array(det["centers_px"]),
+        sizes_px=np.full((n, 2), 10.0),
+        scores=np.ones(n),
+        truth_id=np.array(det["truth_id"]),
+    )
+    truth = TruthTable(
+        frame=np.array([r[0] for r in truth_rows]),
+        time_s=np.array([r[1] for r in truth_rows]),
+        drone_id=np.array([r[2] for r in truth_rows]),
+        position=np.array([r[3] for r in truth_rows]),
+        velocity=np.array([r[4] for r in truth_rows]),
+        visible_views=np.full(len(truth_rows), 2),
+    )
     return rig, truth, table, times, np.array(det["t_obs_s"])
 
 
@@ -114,8 +130,9 @@ def test_exposure_times_are_used() -> None:
     """Cameras exposing 10 ms and 25 ms after the frame time: fed those times the oracle is as
     good as on a synchronised rig; told the frame times instead it is biased (1 m/s x 17 ms)."""
     rig, truth, table, times, t_obs = straight_line_flight(4, t_obs_offsets_s=(0.010, 0.025))
-    columns = {k: getattr(table, k) for k in ("frame", "time_s", "camera", "centers_px", "sizes_px", "scores",
-                                              "truth_id")}
+    columns = {
+        k: getattr(table, k) for k in ("frame", "time_s", "camera", "centers_px", "sizes_px", "scores", "truth_id")
+    }
     if "t_obs_s" in {f.name for f in fields(DetectionTable)}:
         with_times = DetectionTable(**columns, t_obs_s=t_obs)
     else:  # a table from before the column existed: the oracle reads the attribute alike
@@ -135,8 +152,10 @@ def test_heavy_tailed_noise_known_to_the_oracle() -> None:
     rig, truth, table, times, _ = straight_line_flight(6, outliers=(0.1, 6.0))
     mixture = PixelNoise(np.full(2, SIGMA_PX), outlier_fraction=0.1, outlier_scale=6.0)
     overall = SIGMA_PX * np.sqrt(0.9 + 0.1 * 36.0)
-    evs = [evaluate(truth, oracle_tracks(rig, table, frame_times_s=times, pixel_sigma_px=noise))
-           for noise in (mixture, SIGMA_PX, overall)]
+    evs = [
+        evaluate(truth, oracle_tracks(rig, table, frame_times_s=times, pixel_sigma_px=noise))
+        for noise in (mixture, SIGMA_PX, overall)
+    ]
     assert evs[0].position_rmse_m < min(evs[1].position_rmse_m, evs[2].position_rmse_m)
     assert 2.0 < evs[0].mean_nees_confirmed < 3.5
     assert evs[2].mean_nees_confirmed < 2.0  # the overall std overstates a core detection's noise
@@ -161,11 +180,14 @@ def test_pixel_noise_from_meta() -> None:
 
     plain = scenario_pixel_noise(S({"params": {"pixel_sigma_px": 0.5}}))
     assert plain.sigma_px.tolist() == [0.5, 0.5] and not plain.heavy_tailed
-    by_camera = scenario_pixel_noise(S({"params": {"pixel_sigma_px": 0.5},
-                                        "pixel_sigma_px_by_camera": {"left": 1.0, "right": 2.0}}))
+    by_camera = scenario_pixel_noise(
+        S({"params": {"pixel_sigma_px": 0.5}, "pixel_sigma_px_by_camera": {"left": 1.0, "right": 2.0}})
+    )
     assert by_camera.sigma_px.tolist() == [1.0, 2.0]
-    cams = {"right": {"pixel_sigma_px": 3.0, "outlier_fraction": 0.05, "outlier_scale": 4.0},
-            "left": {"pixel_sigma_px": 0.7, "outlier_fraction": 0.1, "outlier_scale": 5.0}}
+    cams = {
+        "right": {"pixel_sigma_px": 3.0, "outlier_fraction": 0.05, "outlier_scale": 4.0},
+        "left": {"pixel_sigma_px": 0.7, "outlier_fraction": 0.1, "outlier_scale": 5.0},
+    }
     mixture = scenario_pixel_noise(S({"params": {"pixel_sigma_px": 1.5}, "cameras": cams}))  # as random_suite
     assert mixture.sigma_px.tolist() == [0.7, 3.0] and mixture.outlier_scale.tolist() == [5.0, 4.0]
     assert mixture.heavy_tailed

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from geometry_helpers import R_LOOK_Y
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from geometry.builders import look_at_camera, parallel_stereo_rig
 from geometry.errors import InputError
-from geometry_helpers import R_LOOK_Y
 
 
 def test_camera_looking_along_y_has_the_documented_rotation() -> None:
@@ -68,7 +68,9 @@ def test_parallel_stereo_rig_geometry_and_disparity() -> None:
 
 
 def test_parallel_stereo_rig_right_is_camera_x_for_any_forward() -> None:
-    rig = parallel_stereo_rig(baseline_m=1.0, focal_px=500, width=640, height=480, forward=(1.0, 1.0, 0.0), names=("a", "b"))
+    rig = parallel_stereo_rig(
+        baseline_m=1.0, focal_px=500, width=640, height=480, forward=(1.0, 1.0, 0.0), names=("a", "b")
+    )
     a, b = rig.cameras
     np.testing.assert_allclose(b.center_world - a.center_world, a.R[0], atol=1e-12)
     np.testing.assert_allclose(a.R[0], [np.sqrt(0.5), -np.sqrt(0.5), 0.0], atol=1e-12)

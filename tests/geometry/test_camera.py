@@ -7,12 +7,12 @@ import dataclasses
 import cv2
 import numpy as np
 import pytest
+from geometry_helpers import MODERATE_DIST, make_camera, points_in_front, rotation_from_euler
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from geometry.camera import Camera
 from geometry.errors import InputError
-from geometry_helpers import MODERATE_DIST, make_camera, points_in_front, rotation_from_euler
 
 
 def _fields(**over: object) -> dict:

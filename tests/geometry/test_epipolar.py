@@ -12,8 +12,12 @@ from geometry.epipolar import epipolar_distances, fundamental_matrix
 
 def _two_cameras(seed: int):  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(seed)
-    a = look_at_camera("a", rng.uniform(-10, 10, 3) + [0, -20, 0], rng.uniform(-1, 1, 3), focal_px=900, width=1280, height=720)
-    b = look_at_camera("b", rng.uniform(-10, 10, 3) + [15, 0, 0], rng.uniform(-1, 1, 3), focal_px=1100, width=1920, height=1080)
+    a = look_at_camera(
+        "a", rng.uniform(-10, 10, 3) + [0, -20, 0], rng.uniform(-1, 1, 3), focal_px=900, width=1280, height=720
+    )
+    b = look_at_camera(
+        "b", rng.uniform(-10, 10, 3) + [15, 0, 0], rng.uniform(-1, 1, 3), focal_px=1100, width=1920, height=1080
+    )
     X = rng.uniform(-3, 3, (12, 3))
     return a, b, X
 

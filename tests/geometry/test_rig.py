@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from geometry_helpers import MODERATE_DIST, make_camera
 
 from geometry.errors import InputError
 from geometry.rig import Rig, load_rig, rig_from_dict, rig_to_dict, save_rig
-from geometry_helpers import MODERATE_DIST, make_camera
 
 # The example of shared/spec/formats.md, plus a second camera.
 SPEC_EXAMPLE = {
@@ -91,8 +91,12 @@ def test_rig_without_offsets_is_written_as_before(tmp_path: Path) -> None:
     rig = load_rig(_write(tmp_path, SPEC_EXAMPLE))
     # the keys and values of the rig file as it was before time_offset_s existed
     keys = ["name", "width", "height", "K", "dist", "R", "t"]
-    want = {"cameras": [{k: SPEC_EXAMPLE["cameras"][0].get(k) for k in keys + ["fps"]},
-                        {**{k: SPEC_EXAMPLE["cameras"][1].get(k) for k in keys}, "dist": []}]}
+    want = {
+        "cameras": [
+            {k: SPEC_EXAMPLE["cameras"][0].get(k) for k in keys + ["fps"]},
+            {**{k: SPEC_EXAMPLE["cameras"][1].get(k) for k in keys}, "dist": []},
+        ]
+    }
     assert rig_to_dict(rig) == want
     save_rig(rig, tmp_path / "a.json")
     first = (tmp_path / "a.json").read_bytes()
@@ -143,7 +147,10 @@ def _delete(cam: int, key: str):  # type: ignore[no-untyped-def]
     "mutate, expected",
     [
         (_set(1, "K", [[0, 0, 0], [0, 0, 0], [0, 0, 1]]), r"cameras\[1\] \(right\): K: singular matrix"),
-        (_set(1, "K", [[960, 0, 960], [0, 960, 540]]), r"cameras\[1\] \(right\): K: must have shape \(3, 3\), got \(2, 3\)"),
+        (
+            _set(1, "K", [[960, 0, 960], [0, 960, 540]]),
+            r"cameras\[1\] \(right\): K: must have shape \(3, 3\), got \(2, 3\)",
+        ),
         (_set(0, "K", [[960, 0, 960], [0, 960], [0, 0, 1]]), r"cameras\[0\] \(left\): K: expected a 3x3 array"),
         (_set(0, "K", "identity"), r"cameras\[0\] \(left\): K: expected a 3x3 array of numbers, got .identity."),
         (_set(0, "R", [[1, 0, 0], [0, 1, 0], [0, 0, -1]]), r"cameras\[0\] \(left\): R: not a rotation"),
@@ -156,10 +163,22 @@ def _delete(cam: int, key: str):  # type: ignore[no-untyped-def]
         (_set(0, "height", "1080"), r"cameras\[0\] \(left\): height: must be a positive integer"),
         (_set(0, "fps", -30), r"cameras\[0\] \(left\): fps"),
         (_set(0, "fps", "30"), r"cameras\[0\] \(left\): fps"),
-        (_set(1, "time_offset_s", "0.5"), r"cameras\[1\] \(right\): time_offset_s: must be a finite number of seconds, got '0.5'"),
-        (_set(1, "time_offset_s", True), r"cameras\[1\] \(right\): time_offset_s: must be a finite number of seconds, got True"),
-        (_set(0, "time_offset_s", None), r"cameras\[0\] \(left\): time_offset_s: must be a finite number of seconds, got None"),
-        (_set(0, "time_offset_s", float("nan")), r"cameras\[0\] \(left\): time_offset_s: must be a finite number of seconds, got nan"),
+        (
+            _set(1, "time_offset_s", "0.5"),
+            r"cameras\[1\] \(right\): time_offset_s: must be a finite number of seconds, got '0.5'",
+        ),
+        (
+            _set(1, "time_offset_s", True),
+            r"cameras\[1\] \(right\): time_offset_s: must be a finite number of seconds, got True",
+        ),
+        (
+            _set(0, "time_offset_s", None),
+            r"cameras\[0\] \(left\): time_offset_s: must be a finite number of seconds, got None",
+        ),
+        (
+            _set(0, "time_offset_s", float("nan")),
+            r"cameras\[0\] \(left\): time_offset_s: must be a finite number of seconds, got nan",
+        ),
         (_set(0, "time_offset_s", [0.1]), r"cameras\[0\] \(left\): time_offset_s: must be a finite number"),
         (_delete(1, "R"), r"cameras\[1\] \(right\): R: missing required field"),
         (_delete(0, "width"), r"cameras\[0\] \(left\): width: missing required field"),

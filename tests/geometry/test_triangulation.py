@@ -61,8 +61,10 @@ def test_empty_input_gives_empty_output() -> None:
 
 def test_missing_views_are_excluded_and_rows_with_one_view_are_nan() -> None:
     rng = np.random.default_rng(0)
-    cams = [look_at_camera(f"c{i}", pos, (0, 0, 1), focal_px=800, width=1280, height=720)
-            for i, pos in enumerate([(20, 0, 2), (0, 20, 3), (-20, 5, 1)])]
+    cams = [
+        look_at_camera(f"c{i}", pos, (0, 0, 1), focal_px=800, width=1280, height=720)
+        for i, pos in enumerate([(20, 0, 2), (0, 20, 3), (-20, 5, 1)])
+    ]
     P = np.stack([c.projection for c in cams])
     X = rng.uniform(-2, 2, (4, 3))
     x = _observe(cams, X)
@@ -120,8 +122,10 @@ def test_covariance_with_fewer_than_two_views_is_nan() -> None:
 
 
 def test_covariance_matches_monte_carlo() -> None:
-    cams = [look_at_camera(f"c{i}", pos, (0, 0, 1), focal_px=1000, width=1920, height=1080)
-            for i, pos in enumerate([(25, -5, 3), (3, 25, 2), (-20, -15, 4)])]
+    cams = [
+        look_at_camera(f"c{i}", pos, (0, 0, 1), focal_px=1000, width=1920, height=1080)
+        for i, pos in enumerate([(25, -5, 3), (3, 25, 2), (-20, -15, 4)])
+    ]
     P = np.stack([c.projection for c in cams])
     X0 = np.array([[0.5, -0.3, 1.2]])
     sigma = 0.5
@@ -140,8 +144,10 @@ def test_covariance_matches_monte_carlo() -> None:
 
 
 def test_refinement_lowers_reprojection_error_versus_dlt() -> None:
-    cams = [look_at_camera(f"c{i}", pos, (0, 0, 1), focal_px=800, width=1280, height=720)
-            for i, pos in enumerate([(30, 0, 2), (0, 12, 3), (-8, -8, 1)])]
+    cams = [
+        look_at_camera(f"c{i}", pos, (0, 0, 1), focal_px=800, width=1280, height=720)
+        for i, pos in enumerate([(30, 0, 2), (0, 12, 3), (-8, -8, 1)])
+    ]
     P = np.stack([c.projection for c in cams])
     rng = np.random.default_rng(5)
     X = rng.uniform(-3, 3, (200, 3))

@@ -46,9 +46,17 @@ def test_every_scenario_builds_with_consistent_tables(name):
 
 
 def test_default_drone_counts_and_durations():
-    expected = {"seed-airsim": (4, 20.0), "crossing": (4, 10.0), "occlusion": (3, 10.0), "maneuver": (5, 20.0),
-                "swarm-50": (50, 30.0), "lightshow-1000": (1000, 10.0), "random": (None, 20.0),
-                "consumer-network": (1, 240.0), "swarm-1000": (1000, 10.0)}
+    expected = {
+        "seed-airsim": (4, 20.0),
+        "crossing": (4, 10.0),
+        "occlusion": (3, 10.0),
+        "maneuver": (5, 20.0),
+        "swarm-50": (50, 30.0),
+        "lightshow-1000": (1000, 10.0),
+        "random": (None, 20.0),
+        "consumer-network": (1, 240.0),
+        "swarm-1000": (1000, 10.0),
+    }
     assert {k: (s.n_drones, s.duration_s) for k, s in SCENARIOS.items()} == expected
     names = [name for name, _ in list_scenarios()]
     assert names == list(SCENARIOS)
@@ -68,8 +76,16 @@ def test_same_seed_same_tables_different_seed_differs():
 
 def test_sensor_overrides_do_not_change_trajectories():
     a = build_scenario("maneuver", seed=2, duration_s=2.0)
-    b = build_scenario("maneuver", seed=2, duration_s=2.0, pixel_sigma_px=3.0, p_detect=0.5, clutter_per_image=4.0,
-                       drop_prob=0.3, merge_px=0.0)
+    b = build_scenario(
+        "maneuver",
+        seed=2,
+        duration_s=2.0,
+        pixel_sigma_px=3.0,
+        p_detect=0.5,
+        clutter_per_image=4.0,
+        drop_prob=0.3,
+        merge_px=0.0,
+    )
     np.testing.assert_array_equal(a.truth.position, b.truth.position)
     np.testing.assert_array_equal(a.truth.velocity, b.truth.velocity)
     assert len(a.detections) != len(b.detections)
@@ -84,8 +100,18 @@ def test_unknown_scenario_and_override_list_the_valid_ones():
     assert "pixel_sigma" in str(err.value) and "range_m" in str(err.value)
 
 
-@pytest.mark.parametrize("override", [{"n_drones": 0}, {"n_drones": 2.5}, {"range_m": (5, 3)}, {"range_m": 4},
-                                      {"duration_s": -1}, {"fps": 0}, {"p_detect": 2}])
+@pytest.mark.parametrize(
+    "override",
+    [
+        {"n_drones": 0},
+        {"n_drones": 2.5},
+        {"range_m": (5, 3)},
+        {"range_m": 4},
+        {"duration_s": -1},
+        {"fps": 0},
+        {"p_detect": 2},
+    ],
+)
 def test_bad_override_values_are_rejected_by_name(override):
     with pytest.raises(InputError, match=next(iter(override))):
         build_scenario("seed-airsim", seed=0, **override)
@@ -253,9 +279,11 @@ def _fundamental(cam_a, cam_b):
 
 def _line_distance_px(cam_a, cam_b, pts):
     """(N, N) distance (px) of point j in camera b from the epipolar line of point i of camera a."""
+
     def pix(cam):
         xc = pts @ cam.R.T + cam.t
         return np.column_stack([(xc @ cam.K.T)[:, :2] / xc[:, 2:3], np.ones(len(pts))])
+
     lines = pix(cam_a) @ _fundamental(cam_a, cam_b).T
     return np.abs(lines @ pix(cam_b).T) / np.linalg.norm(lines[:, :2], axis=1)[:, None]
 

@@ -15,7 +15,6 @@ from hypothesis import strategies as st
 from geometry.errors import InputError
 from scenarios.metrics import MatchedPairs, evaluate, range_error_in_band
 
-
 # ------------------------------------------------------------------ builders
 
 
@@ -305,7 +304,10 @@ def test_summary_is_json_and_table_lists_bins():
         (lambda t, h: h.__setitem__("position", np.zeros((2, 2))), r"tracks: field position: must have shape \(2, 3\)"),
         (lambda t, h: t["position"].__setitem__((1, 2), np.nan), "truth:1: field position: must be finite"),
         (lambda t, h: h.__setitem__("frame", np.array([0, 0])), "tracks:1: field track_id: 4 appears twice in frame 0"),
-        (lambda t, h: h.__setitem__("status", np.array(["confirmed", "lost"])), "tracks:1: field status: must be one of"),
+        (
+            lambda t, h: h.__setitem__("status", np.array(["confirmed", "lost"])),
+            "tracks:1: field status: must be one of",
+        ),
         (lambda t, h: t.__setitem__("frame", np.array([0.0, 1.0])), "truth: field frame: must be integers"),
     ],
 )
@@ -367,13 +369,20 @@ def reference_metrics(truth, tracks, thr, min_views):
     tp = fp = fn = ign = sw = 0
     dist_sum, hist, co = 0.0, {}, {}
     for f in frames:
-        tr = {int(g): (truth["position"][i], vis[i] >= min_views) for i, g in enumerate(truth["drone_id"]) if truth["frame"][i] == f}
+        tr = {
+            int(g): (truth["position"][i], vis[i] >= min_views)
+            for i, g in enumerate(truth["drone_id"])
+            if truth["frame"][i] == f
+        }
         hy = {int(h): tracks["position"][j] for j, h in enumerate(tracks["track_id"]) if tracks["frame"][j] == f}
         dist = {(g, h): float(np.linalg.norm(p - q)) for g, (p, _) in tr.items() for h, q in hy.items()}
         real = [g for g, (_, ok) in tr.items() if ok]
         match = {g: prev[g] for g in real if g in prev and prev[g] in hy and dist[g, prev[g]] <= thr}
-        free = {(g, h): d for (g, h), d in dist.items() if g in real and g not in match
-                and h not in match.values() and d <= thr}
+        free = {
+            (g, h): d
+            for (g, h), d in dist.items()
+            if g in real and g not in match and h not in match.values() and d <= thr
+        }
         match.update(best_matching(free))
         dc = {(g, h): d for (g, h), d in dist.items() if g not in real and h not in match.values() and d <= thr}
         ignored = set(best_matching(dc).values())
@@ -403,9 +412,15 @@ def reference_metrics(truth, tracks, thr, min_views):
         idtp = max(idtp, sum(co.get((g, h), 0) for g, h in zip(t_ids, perm)))
     ratios = [sum(s) / len(s) for s in hist.values()]
     return {
-        "num_matches": tp, "num_false_positives": fp, "num_misses": fn, "num_ignored": ign,
-        "num_switches": sw, "num_fragmentations": frag, "idtp": idtp,
-        "mostly_tracked": sum(r >= 0.8 for r in ratios), "mostly_lost": sum(r < 0.2 for r in ratios),
+        "num_matches": tp,
+        "num_false_positives": fp,
+        "num_misses": fn,
+        "num_ignored": ign,
+        "num_switches": sw,
+        "num_fragmentations": frag,
+        "idtp": idtp,
+        "mostly_tracked": sum(r >= 0.8 for r in ratios),
+        "mostly_lost": sum(r < 0.2 for r in ratios),
         "mota": 1 - (fn + fp + sw) / gt if gt else math.nan,
         "motp_m": dist_sum / tp if tp else math.nan,
         "idf1": 2 * idtp / (gt + n_h) if gt + n_h else math.nan,
@@ -423,7 +438,11 @@ def random_scene(rng, *, n_truth=3, n_track_ids=4, n_frames=8, box_m=2.0, dont_c
             views.append(int(rng.integers(0, 3)) if dont_care else 2)
         n_h = int(rng.integers(0, n_track_ids + 1))
         for h in rng.permutation(n_track_ids)[:n_h]:
-            anchor = pos[present[int(rng.integers(len(present)))]] if present and rng.random() < 0.8 else rng.uniform(0, box_m, 3)
+            anchor = (
+                pos[present[int(rng.integers(len(present)))]]
+                if present and rng.random() < 0.8
+                else rng.uniform(0, box_m, 3)
+            )
             h_rows.append((f, 100 + int(h), *(anchor + rng.normal(0, 0.5, 3))))
     return truth_table(t_rows, views=views), track_table(h_rows)
 
@@ -475,15 +494,33 @@ def motmetrics_summary(truth, tracks, thr):
         d = np.linalg.norm(truth["position"][ti][:, None] - tracks["position"][hj][None], axis=2)
         d[d > thr] = np.nan
         acc.update(truth["drone_id"][ti].tolist(), tracks["track_id"][hj].tolist(), d, frameid=int(f))
-    names = ["mota", "motp", "idf1", "idtp", "num_switches", "num_false_positives", "num_misses",
-             "num_fragmentations", "mostly_tracked", "mostly_lost"]
+    names = [
+        "mota",
+        "motp",
+        "idf1",
+        "idtp",
+        "num_switches",
+        "num_false_positives",
+        "num_misses",
+        "num_fragmentations",
+        "mostly_tracked",
+        "mostly_lost",
+    ]
     return mm.metrics.create().compute(acc, metrics=names, name="x").iloc[0].to_dict()
 
 
-OURS_FOR_MM = {"mota": "mota", "motp": "motp_m", "idf1": "idf1", "idtp": "idtp", "num_switches": "num_switches",
-               "num_false_positives": "num_false_positives", "num_misses": "num_misses",
-               "num_fragmentations": "num_fragmentations", "mostly_tracked": "mostly_tracked",
-               "mostly_lost": "mostly_lost"}
+OURS_FOR_MM = {
+    "mota": "mota",
+    "motp": "motp_m",
+    "idf1": "idf1",
+    "idtp": "idtp",
+    "num_switches": "num_switches",
+    "num_false_positives": "num_false_positives",
+    "num_misses": "num_misses",
+    "num_fragmentations": "num_fragmentations",
+    "mostly_tracked": "mostly_tracked",
+    "mostly_lost": "mostly_lost",
+}
 
 
 def assert_same_as_motmetrics(ours, theirs):
@@ -566,9 +603,14 @@ def test_scale_1000_drones_300_frames():
     pos = grid[d] + np.array([0.5, 0.2, 0.0]) * f[:, None] / 30.0
     truth = {"frame": f, "drone_id": d, "position": pos, "velocity": np.tile([[0.5, 0.2, 0.0]], (f.size, 1))}
     track_id = np.where(f < 150, d, d + n)  # every track is replaced once, half-way
-    tracks = {"frame": f, "track_id": track_id, "position": pos + rng.normal(0, 0.05, pos.shape),
-              "velocity": truth["velocity"], "status": np.full(f.size, "confirmed"),
-              "covariance": np.broadcast_to(np.eye(3) * 0.0025, (f.size, 3, 3))}
+    tracks = {
+        "frame": f,
+        "track_id": track_id,
+        "position": pos + rng.normal(0, 0.05, pos.shape),
+        "velocity": truth["velocity"],
+        "status": np.full(f.size, "confirmed"),
+        "covariance": np.broadcast_to(np.eye(3) * 0.0025, (f.size, 3, 3)),
+    }
     t0 = time.perf_counter()
     r = evaluate(truth, tracks)
     elapsed = time.perf_counter() - t0

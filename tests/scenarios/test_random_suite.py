@@ -74,13 +74,23 @@ def test_same_seed_same_tables_and_meta_other_seed_differs():
         a, b, c = (build_scenario(name, seed=sd, **kw) for sd in (7, 7, 8))
         for col in ("frame", "time_s", "drone_id", "position", "velocity", "visible_views"):
             np.testing.assert_array_equal(getattr(a.truth, col), getattr(b.truth, col))
-        for col in ("frame", "time_s", "camera", "centers_px", "sizes_px", "scores", "truth_id", "merged_count",
-                    "t_obs_s"):
+        for col in (
+            "frame",
+            "time_s",
+            "camera",
+            "centers_px",
+            "sizes_px",
+            "scores",
+            "truth_id",
+            "merged_count",
+            "t_obs_s",
+        ):
             np.testing.assert_array_equal(getattr(a.detections, col), getattr(b.detections, col))
         assert json.dumps(a.meta, sort_keys=True) == json.dumps(b.meta, sort_keys=True)  # also: meta is plain JSON
         assert a.rig.cameras[0] == b.rig.cameras[0] and not a.rig.cameras[0] == c.rig.cameras[0]
-        assert len(a.detections) != len(c.detections) or not np.array_equal(a.detections.centers_px,
-                                                                           c.detections.centers_px)
+        assert len(a.detections) != len(c.detections) or not np.array_equal(
+            a.detections.centers_px, c.detections.centers_px
+        )
 
 
 def test_sensor_overrides_keep_the_flight_and_n_drones_keeps_the_first_drones():
@@ -97,11 +107,17 @@ def test_sensor_overrides_keep_the_flight_and_n_drones_keeps_the_first_drones():
     assert sep[:, ~np.eye(4, dtype=bool)].min() >= 2.9  # overlaid flights never collide
 
 
-@pytest.mark.parametrize("name, override, needle", [
-    ("random", {"n_cameras": 7}, "n_cameras"), ("random", {"points": "yes"}, "points"),
-    ("random", {"range_m": (50, 10)}, "range_m"), ("random", {"n_drones": 0}, "n_drones"),
-    ("consumer-network", {"fps": 30.0}, "multiview_target"), ("consumer-network", {"p_detect": 1.5}, "p_detect"),
-])
+@pytest.mark.parametrize(
+    "name, override, needle",
+    [
+        ("random", {"n_cameras": 7}, "n_cameras"),
+        ("random", {"points": "yes"}, "points"),
+        ("random", {"range_m": (50, 10)}, "range_m"),
+        ("random", {"n_drones": 0}, "n_drones"),
+        ("consumer-network", {"fps": 30.0}, "multiview_target"),
+        ("consumer-network", {"p_detect": 1.5}, "p_detect"),
+    ],
+)
 def test_bad_overrides_are_rejected_by_name(name, override, needle):
     with pytest.raises(InputError, match=needle):
         build_scenario(name, seed=0, **override)
@@ -200,8 +216,9 @@ def test_frames_from_table_leaves_out_cameras_without_an_image(consumer):
     from swarmtrack.pipeline import frames_from_table
 
     s = consumer
-    frames = frames_from_table(s.rig, s.detections, n_frames=300, fps=s.meta["params"]["fps"],
-                               dropped=s.meta["dropped_frames"])
+    frames = frames_from_table(
+        s.rig, s.detections, n_frames=300, fps=s.meta["params"]["fps"], dropped=s.meta["dropped_frames"]
+    )
     counts = {name: 0 for name in s.rig.names}
     for f in frames:
         assert f.time_s == pytest.approx(f.frame / s.meta["params"]["fps"])
@@ -248,8 +265,9 @@ def test_noise_is_heavy_tailed(consumer, boxes6):
     sensor = rs.CameraSensor(1.5, 0.06, 4.0, math.inf, 1.0, 0.0, 0.0)
     e = np.hypot(*rs.heavy_tailed_noise(rng, 200_000, sensor).T)
     assert np.median(e) == pytest.approx(sensor.median_error_px, rel=0.01)
-    assert np.mean(e > 3.5 * 1.5) == pytest.approx(0.94 * math.exp(-3.5**2 / 2) + 0.06 * math.exp(-3.5**2 / 32),
-                                                   rel=0.05)
+    assert np.mean(e > 3.5 * 1.5) == pytest.approx(
+        0.94 * math.exp(-(3.5**2) / 2) + 0.06 * math.exp(-(3.5**2) / 32), rel=0.05
+    )
     for s in (consumer, boxes6):
         z, far, gauss = [], [], 0.0
         for cam in s.rig.cameras:
@@ -258,8 +276,8 @@ def test_noise_is_heavy_tailed(consumer, boxes6):
             r = r[r < 0.9 * min(cam.width, cam.height)]  # image-edge clipping aside
             z.append(r / info["pixel_sigma_px"])
             k, eps = info["outlier_scale"], info["outlier_fraction"]
-            far.append(r.size * ((1 - eps) * math.exp(-3.5**2 / 2) + eps * math.exp(-3.5**2 / (2 * k * k))))
-            gauss += r.size * math.exp(-3.5**2 / 2)
+            far.append(r.size * ((1 - eps) * math.exp(-(3.5**2) / 2) + eps * math.exp(-(3.5**2) / (2 * k * k))))
+            gauss += r.size * math.exp(-(3.5**2) / 2)
             if info["max_error_px"] is not None:
                 assert r.max() <= info["max_error_px"] + 0.5  # + interpolation of the truth
         beyond = int(np.sum(np.concatenate(z) > 3.5))
@@ -274,8 +292,12 @@ def test_points_have_zero_size_and_boxes_scale_with_range(consumer, boxes6):
     d = boxes6.detections
     assert boxes6.meta["detection_kind"] == "box" and np.all(d.sizes_px >= 1.0)
     single = (d.truth_id >= 0) & (d.merged_count == 1)
-    depth = np.array([boxes6.rig.camera(c).to_camera(p[None])[0, 2] for c, p in
-                      zip(d.camera[single], _interp_truth(boxes6, d.truth_id[single], d.t_obs_s[single]))])
+    depth = np.array(
+        [
+            boxes6.rig.camera(c).to_camera(p[None])[0, 2]
+            for c, p in zip(d.camera[single], _interp_truth(boxes6, d.truth_id[single], d.t_obs_s[single]))
+        ]
+    )
     fx = np.array([boxes6.rig.camera(c).K[0, 0] for c in d.camera[single]])
     expect = np.maximum(fx * boxes6.meta["params"]["drone_size_m"] / depth, 1.0)
     np.testing.assert_allclose(d.sizes_px[single, 0], expect, rtol=2e-3)  # truth interpolated between ticks

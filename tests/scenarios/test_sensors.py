@@ -34,8 +34,14 @@ def _truth(positions: np.ndarray, fps: float = 30.0) -> TruthTable:
     frame = np.repeat(np.arange(f), n)
     drone = np.tile(np.arange(n), f)
     pos = positions.transpose(1, 0, 2).reshape(-1, 3)
-    return TruthTable(frame=frame, time_s=frame / fps, drone_id=drone, position=pos, velocity=np.zeros_like(pos),
-                      visible_views=np.zeros(frame.size, dtype=np.int64))
+    return TruthTable(
+        frame=frame,
+        time_s=frame / fps,
+        drone_id=drone,
+        position=pos,
+        velocity=np.zeros_like(pos),
+        visible_views=np.zeros(frame.size, dtype=np.int64),
+    )
 
 
 def _grid_truth(n_frames: int, depth_m: float = 20.0) -> TruthTable:
@@ -58,7 +64,7 @@ def test_pixel_noise_std_is_recovered():
     model = SensorModel(pixel_sigma_px=2.0, p_detect=1.0, clutter_per_image=0.0)
     det, _ = synthesize_detections(rig, truth, model=model, rng=np.random.default_rng(0))
     resid = []
-    for c, cam in enumerate(rig.cameras):
+    for cam in rig.cameras:
         rows = det.camera == cam.name
         truth_rows = det.frame[rows] * 60 + det.truth_id[rows]
         uv, _ = _pinhole(cam, truth.position[truth_rows])
@@ -73,8 +79,9 @@ def test_pixel_noise_std_is_recovered():
 
 def test_detection_rate_matches_p_detect():
     truth = _grid_truth(200)
-    det, _ = synthesize_detections(_rig(), truth, model=SensorModel(p_detect=0.8, clutter_per_image=0.0),
-                                   rng=np.random.default_rng(1))
+    det, _ = synthesize_detections(
+        _rig(), truth, model=SensorModel(p_detect=0.8, clutter_per_image=0.0), rng=np.random.default_rng(1)
+    )
     trials = 2 * 200 * 60
     rate = len(det) / trials
     assert abs(rate - 0.8) < 4 * np.sqrt(0.8 * 0.2 / trials)
@@ -83,8 +90,9 @@ def test_detection_rate_matches_p_detect():
 def test_clutter_rate_and_spread():
     truth = _grid_truth(400)
     lam = 2.5
-    det, _ = synthesize_detections(_rig(), truth, model=SensorModel(p_detect=0.0, clutter_per_image=lam),
-                                   rng=np.random.default_rng(2))
+    det, _ = synthesize_detections(
+        _rig(), truth, model=SensorModel(p_detect=0.0, clutter_per_image=lam), rng=np.random.default_rng(2)
+    )
     images = 2 * 400
     assert np.all(det.truth_id == -1)
     assert abs(len(det) / images - lam) < 4 * np.sqrt(lam / images)
@@ -179,20 +187,28 @@ def test_visibility_counts_cameras_that_contain_the_drone():
 def test_occluded_drone_has_no_detections_in_that_camera():
     truth = _grid_truth(90)
     occ = Occlusion(drone_id=7, camera="right", t0_s=1.0, t1_s=2.0)
-    det, _ = synthesize_detections(_rig(), truth, model=SensorModel(p_detect=1.0, clutter_per_image=0.0),
-                                   rng=np.random.default_rng(0), occlusions=[occ])
+    det, _ = synthesize_detections(
+        _rig(),
+        truth,
+        model=SensorModel(p_detect=1.0, clutter_per_image=0.0),
+        rng=np.random.default_rng(0),
+        occlusions=[occ],
+    )
     hidden = (det.truth_id == 7) & (det.time_s >= 1.0) & (det.time_s <= 2.0)
     assert not np.any(hidden & (det.camera == "right"))
     assert np.sum(hidden & (det.camera == "left")) == 31  # frames 30..60
     assert np.sum((det.truth_id == 7) & (det.camera == "right")) == 90 - 31
     with pytest.raises(InputError, match="camera"):
-        synthesize_detections(_rig(), truth, model=SensorModel(), rng=np.random.default_rng(0),
-                              occlusions=[Occlusion(0, "middle", 0, 1)])
+        synthesize_detections(
+            _rig(), truth, model=SensorModel(), rng=np.random.default_rng(0), occlusions=[Occlusion(0, "middle", 0, 1)]
+        )
 
 
 def test_dropped_camera_frames_have_no_rows():
     truth = _grid_truth(500)
-    det, delivered = synthesize_detections(_rig(), truth, model=SensorModel(drop_prob=0.2), rng=np.random.default_rng(3))
+    det, delivered = synthesize_detections(
+        _rig(), truth, model=SensorModel(drop_prob=0.2), rng=np.random.default_rng(3)
+    )
     assert delivered.shape == (500, 2)
     assert abs((~delivered).mean() - 0.2) < 4 * np.sqrt(0.2 * 0.8 / 1000)
     for c, name in enumerate(("left", "right")):
@@ -219,14 +235,23 @@ def test_same_generator_seed_same_detections_and_different_seed_differs():
 
 
 def test_scores_are_higher_for_drones_than_for_clutter():
-    det, _ = synthesize_detections(_rig(), _grid_truth(50), model=SensorModel(clutter_per_image=5.0),
-                                   rng=np.random.default_rng(0))
+    det, _ = synthesize_detections(
+        _rig(), _grid_truth(50), model=SensorModel(clutter_per_image=5.0), rng=np.random.default_rng(0)
+    )
     assert np.all((det.scores >= 0) & (det.scores <= 1))
     assert det.scores[det.truth_id >= 0].mean() > det.scores[det.truth_id < 0].mean() + 0.3
 
 
-@pytest.mark.parametrize("field,value", [("p_detect", 1.5), ("pixel_sigma_px", -1.0), ("merge_px", float("nan")),
-                                         ("drop_prob", -0.1), ("drone_size_m", 0.0)])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("p_detect", 1.5),
+        ("pixel_sigma_px", -1.0),
+        ("merge_px", float("nan")),
+        ("drop_prob", -0.1),
+        ("drone_size_m", 0.0),
+    ],
+)
 def test_sensor_model_rejects_bad_values_by_name(field, value):
     with pytest.raises(InputError, match=field):
         SensorModel(**{field: value})

@@ -26,24 +26,50 @@ def _central_difference(model, times):
 
 def _models():
     rng_seed = 7
+
     def fresh():
         return np.random.default_rng(rng_seed)  # same draws for t, t+h and t-h
-    segs = tr.random_maneuver_segments(rng=fresh(), position_world=(0, 20, 0), velocity_mps=(3, 0, 0), t0_s=0, t1_s=10,
-                                       accel_max_mps2=19.6, speed_max_mps=12)
-    keys = np.stack([tr.grid_formation(9, spacing_m=2, centre_world=(0, 50, 10)),
-                     tr.sphere_formation(9, spacing_m=2, centre_world=(0, 50, 10)),
-                     tr.ring_formation(9, spacing_m=2, centre_world=(0, 50, 10))])
+
+    segs = tr.random_maneuver_segments(
+        rng=fresh(),
+        position_world=(0, 20, 0),
+        velocity_mps=(3, 0, 0),
+        t0_s=0,
+        t1_s=10,
+        accel_max_mps2=19.6,
+        speed_max_mps=12,
+    )
+    keys = np.stack(
+        [
+            tr.grid_formation(9, spacing_m=2, centre_world=(0, 50, 10)),
+            tr.sphere_formation(9, spacing_m=2, centre_world=(0, 50, 10)),
+            tr.ring_formation(9, spacing_m=2, centre_world=(0, 50, 10)),
+        ]
+    )
     return {
-        "constant_velocity": lambda t: tr.constant_velocity(t, position_world=(1, 2, 3), velocity_mps=(0.5, -1, 0.2), t_ref_s=2),
-        "coordinated_turn": lambda t: tr.coordinated_turn(t, position_world=(0, 10, 1), velocity_mps=(2, 1, 0.3), yaw_rate_radps=-0.7),
-        "racetrack": lambda t: tr.racetrack(t, position_world=(0, 10, 1), velocity_mps=(1, 0, 0), straight_s=2.5, yaw_rate_radps=0.8),
+        "constant_velocity": lambda t: tr.constant_velocity(
+            t, position_world=(1, 2, 3), velocity_mps=(0.5, -1, 0.2), t_ref_s=2
+        ),
+        "coordinated_turn": lambda t: tr.coordinated_turn(
+            t, position_world=(0, 10, 1), velocity_mps=(2, 1, 0.3), yaw_rate_radps=-0.7
+        ),
+        "racetrack": lambda t: tr.racetrack(
+            t, position_world=(0, 10, 1), velocity_mps=(1, 0, 0), straight_s=2.5, yaw_rate_radps=0.8
+        ),
         "hover": lambda t: tr.hover_jitter(t, anchor_world=(0, 5, 0), rng=fresh(), amplitude_m=0.3),
         "maneuver": lambda t: tr.evaluate_segments(t, segs),
-        "fly_through": lambda t: tr.fly_through(t, entry_world=(-20, 15, 0), exit_world=(20, 15, 2), t_entry_s=1, t_exit_s=7),
-        "crossing": lambda t: [a.reshape(-1, 3) for a in tr.crossing_paths(
-            t, point_world=(0, 15, 0), time_s=5, velocities_mps=np.array([[2, 0, 0], [-1, 0, 1.0]]))],
-        "formation_morph": lambda t: [a.reshape(-1, 3) for a in tr.formation_morph(
-            t, keyframes=keys, key_times_s=[0, 4, 8], transition_s=3)],
+        "fly_through": lambda t: tr.fly_through(
+            t, entry_world=(-20, 15, 0), exit_world=(20, 15, 2), t_entry_s=1, t_exit_s=7
+        ),
+        "crossing": lambda t: [
+            a.reshape(-1, 3)
+            for a in tr.crossing_paths(
+                t, point_world=(0, 15, 0), time_s=5, velocities_mps=np.array([[2, 0, 0], [-1, 0, 1.0]])
+            )
+        ],
+        "formation_morph": lambda t: [
+            a.reshape(-1, 3) for a in tr.formation_morph(t, keyframes=keys, key_times_s=[0, 4, 8], transition_s=3)
+        ],
     }
 
 
@@ -74,8 +100,13 @@ def test_turn_with_zero_yaw_rate_is_a_straight_line():
 
 
 def test_racetrack_stays_bounded_at_constant_speed():
-    pos, vel = tr.racetrack(np.linspace(0, 300, 3000), position_world=(0, 0, 0), velocity_mps=(1.0, 0, 0),
-                            straight_s=3.0, yaw_rate_radps=0.5)
+    pos, vel = tr.racetrack(
+        np.linspace(0, 300, 3000),
+        position_world=(0, 0, 0),
+        velocity_mps=(1.0, 0, 0),
+        straight_s=3.0,
+        yaw_rate_radps=0.5,
+    )
     # legs of 3 m along x joined by half circles of radius 2 m (diameter 4 m) to the left
     assert pos[:, 0].min() > -2.0 - 1e-9 and pos[:, 0].max() < 3.0 + 2.0 + 1e-9
     assert pos[:, 1].min() > -1e-9 and pos[:, 1].max() < 4.0 + 1e-9
@@ -88,9 +119,18 @@ def test_random_maneuver_respects_acceleration_and_speed_bounds(seed, a_max, v_m
     rng = np.random.default_rng(seed)
     v0 = rng.normal(size=3)
     v0 *= rng.uniform(0, v_max) / np.linalg.norm(v0)
-    segs = tr.random_maneuver_segments(rng=rng, position_world=(0, 30, 0), velocity_mps=v0, t0_s=0.0, t1_s=20.0,
-                                       accel_max_mps2=a_max, speed_max_mps=v_max, turn_prob=turn_prob,
-                                       home_world=(0, 30, 0), home_radius_m=5.0)
+    segs = tr.random_maneuver_segments(
+        rng=rng,
+        position_world=(0, 30, 0),
+        velocity_mps=v0,
+        t0_s=0.0,
+        t1_s=20.0,
+        accel_max_mps2=a_max,
+        speed_max_mps=v_max,
+        turn_prob=turn_prob,
+        home_world=(0, 30, 0),
+        home_radius_m=5.0,
+    )
     t = np.linspace(0, 20, 4001)
     _, vel = tr.evaluate_segments(t, segs)
     # A velocity difference over dt is the mean acceleration over dt, so it obeys the bound too.
@@ -101,14 +141,23 @@ def test_random_maneuver_respects_acceleration_and_speed_bounds(seed, a_max, v_m
 
 
 def test_random_maneuver_uses_the_acceleration_budget():
-    segs = tr.random_maneuver_segments(rng=np.random.default_rng(3), position_world=(0, 0, 0), velocity_mps=(5, 0, 0),
-                                       t0_s=0, t1_s=30, accel_max_mps2=19.6, speed_max_mps=12)
+    segs = tr.random_maneuver_segments(
+        rng=np.random.default_rng(3),
+        position_world=(0, 0, 0),
+        velocity_mps=(5, 0, 0),
+        t0_s=0,
+        t1_s=30,
+        accel_max_mps2=19.6,
+        speed_max_mps=12,
+    )
     acc = np.linalg.norm(tr.segment_accelerations(np.linspace(0, 30, 3001), segs), axis=1)
     assert acc.max() > 0.5 * 19.6  # sharp, not a gentle drift
 
 
 def test_hover_jitter_is_small_and_centred():
-    pos, _ = tr.hover_jitter(np.linspace(0, 60, 2000), anchor_world=(1, 2, 3), rng=np.random.default_rng(1), amplitude_m=0.2)
+    pos, _ = tr.hover_jitter(
+        np.linspace(0, 60, 2000), anchor_world=(1, 2, 3), rng=np.random.default_rng(1), amplitude_m=0.2
+    )
     assert np.abs(pos - (1, 2, 3)).max() <= 0.2 + 1e-12
     assert np.abs(pos - (1, 2, 3)).max() > 0.05
 
@@ -116,14 +165,18 @@ def test_hover_jitter_is_small_and_centred():
 def test_crossing_paths_meet_at_the_crossing_time():
     vel = np.array([[3.0, 0, 0], [0, 0, 2.0], [-2, 0.1, 1]])
     off = np.array([[0, 0.1, 0], [0, -0.1, 0], [0, 0, 0]])
-    pos, v = tr.crossing_paths(np.array([0.0, 5.0, 10.0]), point_world=(0, 15, 0), time_s=5.0, velocities_mps=vel, offsets_world=off)
+    pos, v = tr.crossing_paths(
+        np.array([0.0, 5.0, 10.0]), point_world=(0, 15, 0), time_s=5.0, velocities_mps=vel, offsets_world=off
+    )
     np.testing.assert_allclose(pos[:, 1], np.array([0, 15, 0]) + off)
     np.testing.assert_allclose(pos[:, 2] - pos[:, 0], 10 * vel)
     np.testing.assert_allclose(v[:, 0], vel)
 
 
 def test_fly_through_hits_entry_and_exit():
-    pos, _ = tr.fly_through(np.array([2.0, 6.0]), entry_world=(-5, 10, 1), exit_world=(7, 10, 3), t_entry_s=2, t_exit_s=6)
+    pos, _ = tr.fly_through(
+        np.array([2.0, 6.0]), entry_world=(-5, 10, 1), exit_world=(7, 10, 3), t_entry_s=2, t_exit_s=6
+    )
     np.testing.assert_allclose(pos, [[-5, 10, 1], [7, 10, 3]])
     with pytest.raises(InputError, match="t_exit_s"):
         tr.fly_through(np.array([0.0]), entry_world=(0, 0, 0), exit_world=(1, 0, 0), t_entry_s=2, t_exit_s=2)
@@ -136,8 +189,12 @@ def test_minimum_jerk_profile_endpoints():
 
 
 def test_formation_morph_hits_keyframes_and_holds_still():
-    keys = np.stack([tr.grid_formation(16, spacing_m=2, centre_world=(0, 80, 20)),
-                     tr.ring_formation(16, spacing_m=2, centre_world=(0, 80, 20))])
+    keys = np.stack(
+        [
+            tr.grid_formation(16, spacing_m=2, centre_world=(0, 80, 20)),
+            tr.ring_formation(16, spacing_m=2, centre_world=(0, 80, 20)),
+        ]
+    )
     pos, vel = tr.formation_morph(np.array([0.0, 1.0, 4.0, 6.0]), keyframes=keys, key_times_s=[0, 4], transition_s=3)
     np.testing.assert_allclose(pos[:, 0], keys[0], atol=1e-9)
     np.testing.assert_allclose(pos[:, 1], keys[0], atol=1e-9)  # hold before the move starts at t = 1
@@ -151,8 +208,12 @@ def test_formation_morph_hits_keyframes_and_holds_still():
 @pytest.mark.parametrize("shape", ["grid", "ring", "sphere", "text"])
 @pytest.mark.parametrize("n", [1, 2, 37, 400])
 def test_formations_have_n_slots_at_least_spacing_apart(shape, n):
-    build = {"grid": tr.grid_formation, "ring": tr.ring_formation, "sphere": tr.sphere_formation,
-             "text": tr.text_formation}[shape]
+    build = {
+        "grid": tr.grid_formation,
+        "ring": tr.ring_formation,
+        "sphere": tr.sphere_formation,
+        "text": tr.text_formation,
+    }[shape]
     pts = build(n, spacing_m=2.0, centre_world=(0, 100, 30))
     assert pts.shape == (n, 3)
     if n > 1:

@@ -48,8 +48,12 @@ def frames(scenario):
             rows = np.flatnonzero(here & (cams == name))
             if rows.size:
                 t = float(np.asarray(det.time_s)[rows[0]])
-            views[name] = CameraDetections(det.centers_px[rows], det.sizes_px[rows], det.scores[rows],
-                                           None if t_obs is None else np.asarray(t_obs, np.float64)[rows])
+            views[name] = CameraDetections(
+                det.centers_px[rows],
+                det.sizes_px[rows],
+                det.scores[rows],
+                None if t_obs is None else np.asarray(t_obs, np.float64)[rows],
+            )
         yield FrameDetections(frame=f, time_s=t, views=views)
 
 
@@ -83,8 +87,9 @@ def write_all() -> None:
     GOLDEN_DIR.mkdir(exist_ok=True)
     for name in CASES:
         got = run_case(name)
-        np.savez_compressed(golden_path(name), **{k: (v.astype(np.float32) if v.dtype == np.float64 else v)
-                                                  for k, v in got.items()})
+        np.savez_compressed(
+            golden_path(name), **{k: (v.astype(np.float32) if v.dtype == np.float64 else v) for k, v in got.items()}
+        )
         print(f"{name}: {got['id'].size} track rows, {got['ev_id'].size} events")
 
 

@@ -87,8 +87,9 @@ def test_assign_docstring_example_and_edge_cases() -> None:
         e_r, e_c = assign(np.array([], int), np.array([], int), np.array([]), miss_cost=1.0, shape=shape)
         assert e_r.shape == e_c.shape == (0,) and e_r.dtype == e_c.dtype == np.int64
     # every candidate forbidden (NaN, inf, at or above the miss cost): nothing matched
-    r, c = assign(np.array([0, 1, 2, 3]), np.array([0, 0, 1, 2]), np.array([np.nan, np.inf, 1.0, -np.inf]),
-                  miss_cost=1.0)
+    r, c = assign(
+        np.array([0, 1, 2, 3]), np.array([0, 0, 1, 2]), np.array([np.nan, np.inf, 1.0, -np.inf]), miss_cost=1.0
+    )
     assert r.size == c.size == 0
 
 
@@ -163,8 +164,11 @@ def sparse_problem(rng: np.random.Generator, n: int, clustered: bool):
     costs = rng.uniform(0.0, 12.0, rows.size)
     costs[rng.random(rows.size) < 0.05] = np.nan
     dup = rng.choice(rows.size, size=rows.size // 10, replace=False)  # duplicate pairs
-    return (np.concatenate([rows, rows[dup]]), np.concatenate([cols, cols[dup]]),
-            np.concatenate([costs, rng.uniform(0.0, 12.0, dup.size)]))
+    return (
+        np.concatenate([rows, rows[dup]]),
+        np.concatenate([cols, cols[dup]]),
+        np.concatenate([costs, rng.uniform(0.0, 12.0, dup.size)]),
+    )
 
 
 @pytest.mark.parametrize("clustered", [False, True], ids=["random-gating", "clustered-gating"])
@@ -185,8 +189,9 @@ def test_sparse_path_equals_the_dense_path(monkeypatch: pytest.MonkeyPatch) -> N
     sparse = assign(rows, cols, costs, miss_cost=MISS)
     monkeypatch.setattr(association, "_DENSE_LIMIT", 10**9)
     dense = assign(rows, cols, costs, miss_cost=MISS)
-    assert (total_cost(*sparse, rows, cols, costs, 120, MISS)
-            == pytest.approx(total_cost(*dense, rows, cols, costs, 120, MISS), abs=1e-9))
+    assert total_cost(*sparse, rows, cols, costs, 120, MISS) == pytest.approx(
+        total_cost(*dense, rows, cols, costs, 120, MISS), abs=1e-9
+    )
 
 
 # ---------------------------------------------------------------- gating
@@ -247,8 +252,14 @@ def test_sweep_gating_equals_dense_gating(n_groups: int, monkeypatch: pytest.Mon
 @pytest.mark.parametrize("T, D", [(0, 0), (0, 5), (4, 0)])
 def test_gating_with_an_empty_side_is_empty(T: int, D: int) -> None:
     ti, di, d2 = gate_pairs_mahalanobis(
-        np.zeros((T, 2)), np.tile(np.eye(2), (T, 1, 1)), np.ones(T), np.zeros((D, 2)), gate_chi2=9.0,
-        row_group=np.zeros(T, np.int64), col_group=np.zeros(D, np.int64))
+        np.zeros((T, 2)),
+        np.tile(np.eye(2), (T, 1, 1)),
+        np.ones(T),
+        np.zeros((D, 2)),
+        gate_chi2=9.0,
+        row_group=np.zeros(T, np.int64),
+        col_group=np.zeros(D, np.int64),
+    )
     assert ti.shape == di.shape == d2.shape == (0,)
     assert ti.dtype == di.dtype == np.int64
 
@@ -266,8 +277,14 @@ def test_gating_excludes_rows_with_a_non_finite_radius(T: int) -> None:
 
 def test_gating_needs_both_groups_or_neither() -> None:
     with pytest.raises(ValueError, match="row_group"):
-        gate_pairs_mahalanobis(np.zeros((2, 2)), np.tile(np.eye(2), (2, 1, 1)), np.ones(2), np.zeros((3, 2)),
-                               gate_chi2=1.0, row_group=np.zeros(2, np.int64))
+        gate_pairs_mahalanobis(
+            np.zeros((2, 2)),
+            np.tile(np.eye(2), (2, 1, 1)),
+            np.ones(2),
+            np.zeros((3, 2)),
+            gate_chi2=1.0,
+            row_group=np.zeros(2, np.int64),
+        )
 
 
 def test_the_trackers_gate_box_holds_the_whole_gate_ellipse() -> None:

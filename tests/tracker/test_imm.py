@@ -195,12 +195,15 @@ def test_one_hot_combination_is_that_model() -> None:
     np.testing.assert_array_equal(Pc[0], P[0, 1])
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"mean_sojourn_secs": (1.0, 0.0)}, "mean_sojourn_secs: must be finite and > 0"),
-    ({"initial_mode_probs": (0.5, 0.6)}, "initial_mode_probs: must be >= 0 and sum to 1"),
-    ({"mean_sojourn_secs": (1.0, 2.0, 3.0)}, "needs one value per model"),
-    ({"ca_jerk_psd_m2s5": float("nan")}, "ca_jerk_psd_m2s5: must be finite"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"mean_sojourn_secs": (1.0, 0.0)}, "mean_sojourn_secs: must be finite and > 0"),
+        ({"initial_mode_probs": (0.5, 0.6)}, "initial_mode_probs: must be >= 0 and sum to 1"),
+        ({"mean_sojourn_secs": (1.0, 2.0, 3.0)}, "needs one value per model"),
+        ({"ca_jerk_psd_m2s5": float("nan")}, "ca_jerk_psd_m2s5: must be finite"),
+    ],
+)
 def test_config_errors_name_the_field(kwargs, message) -> None:
     with pytest.raises(InputError, match=message):
         imm.ImmConfig(**kwargs)

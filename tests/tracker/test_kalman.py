@@ -52,9 +52,14 @@ def assert_rel_close(actual: np.ndarray, expected: np.ndarray, rel: float = REL)
 
 def random_drones(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
     """True states (n, 6) in front of the rig (which looks along +y) and initial estimates."""
-    truth = np.column_stack([
-        rng.uniform(-6, 6, n), rng.uniform(12, 40, n), rng.uniform(-3, 3, n), rng.normal(0, 1, (n, 3)),
-    ])
+    truth = np.column_stack(
+        [
+            rng.uniform(-6, 6, n),
+            rng.uniform(12, 40, n),
+            rng.uniform(-3, 3, n),
+            rng.normal(0, 1, (n, 3)),
+        ]
+    )
     estimate = truth + np.concatenate([rng.normal(0, 0.3, (n, 3)), rng.normal(0, 1.0, (n, 3))], axis=1)
     return truth, estimate
 
@@ -268,16 +273,18 @@ def test_a_row_with_every_entry_masked_comes_back_unchanged(isotropic: bool) -> 
     valid = np.ones((4, 4), bool)
     valid[2] = False
     valid[3, 2:] = False
-    got_x, got_P, got_nis = kalman.iterated_update(x, P, z, measure, R_PX, valid=valid, iterations=2,
-                                                   isotropic_noise=isotropic)
+    got_x, got_P, got_nis = kalman.iterated_update(
+        x, P, z, measure, R_PX, valid=valid, iterations=2, isotropic_noise=isotropic
+    )
     assert np.array_equal(got_x[2], x[2]) and np.array_equal(got_P[2], P[2]) and got_nis[2] == 0.0
     keep = np.array([0, 1, 3])
 
     def measure_rows(positions: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return measure(positions, keep[rows])
 
-    want = kalman.iterated_update(x[keep], P[keep], z[keep], measure_rows, R_PX, valid=valid[keep], iterations=2,
-                                  isotropic_noise=isotropic)
+    want = kalman.iterated_update(
+        x[keep], P[keep], z[keep], measure_rows, R_PX, valid=valid[keep], iterations=2, isotropic_noise=isotropic
+    )
     for a, b in zip((got_x[keep], got_P[keep], got_nis[keep]), want):
         assert_rel_close(a, b, rel=1e-12)
 
@@ -311,9 +318,9 @@ def test_per_track_noise_in_the_iterated_update_equals_one_call_per_track() -> N
     R = np.stack([R_PX * s for s in (1.0, 4.0, 0.25)])
     got = kalman.iterated_update(x, P, z, measure, R, iterations=3)
     for i in range(3):
-        want = kalman.iterated_update(x[i:i + 1], P[i:i + 1], z[i:i + 1], measure, R[i], iterations=3)
+        want = kalman.iterated_update(x[i : i + 1], P[i : i + 1], z[i : i + 1], measure, R[i], iterations=3)
         for a, b in zip(got, want):
-            assert_rel_close(a[i:i + 1], b, rel=1e-12)
+            assert_rel_close(a[i : i + 1], b, rel=1e-12)
 
 
 # ---------------------------------------------------------------- covariance invariants

@@ -13,9 +13,7 @@ from tracker.types import POS, VEL
 @pytest.mark.parametrize("dt_secs", [1e-3, 1.0 / 30.0, 0.04, 0.1, 0.5, 1.0, 2.5])
 @pytest.mark.parametrize("accel_std_mps2", [0.1, 3.0, 12.5])
 def test_process_noise_equals_filterpy(dt_secs: float, accel_std_mps2: float) -> None:
-    expected = Q_discrete_white_noise(
-        dim=2, dt=dt_secs, var=accel_std_mps2**2, block_size=3, order_by_dim=False
-    )
+    expected = Q_discrete_white_noise(dim=2, dt=dt_secs, var=accel_std_mps2**2, block_size=3, order_by_dim=False)
     Q = cv_process_noise(dt_secs, accel_std_mps2)
     assert Q.shape == (6, 6)
     np.testing.assert_allclose(Q, expected, rtol=1e-13, atol=0.0)
@@ -54,9 +52,8 @@ def test_transition_composes_over_time() -> None:
 
 
 def test_shrunk_acceleration_passes_a_strong_signal_and_drops_noise() -> None:
-    from tracker.motion import shrunk_acceleration
-
     from tracker.motion import ACCEL_EVIDENCE_K as k
+    from tracker.motion import shrunk_acceleration
 
     m = np.array([[3.0, 4.0, 0.0], [0.1, 0.0, 0.0], [1.5, 0.0, 0.0]])
     var = np.array([1.0, 1.0, 1.0])  # |m|² = 25 ≫ 1, 0.01 ≪ 1, and 2.25: a typical noise-only draw

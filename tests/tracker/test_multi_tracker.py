@@ -14,8 +14,16 @@ from tracker.types import CameraDetections, FrameDetections, TrackStatus
 RIG = parallel_stereo_rig(baseline_m=1.0, focal_px=960.0, width=1920, height=1080)
 
 
-def _frame(k: int, t: float, positions: np.ndarray, rng: np.random.Generator, *, sigma: float = 0.5,
-           hide: dict[str, np.ndarray] | None = None, cameras=("left", "right")) -> FrameDetections:
+def _frame(
+    k: int,
+    t: float,
+    positions: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    sigma: float = 0.5,
+    hide: dict[str, np.ndarray] | None = None,
+    cameras=("left", "right"),
+) -> FrameDetections:
     views = {}
     for name in cameras:
         cam = RIG.camera(name)
@@ -180,8 +188,10 @@ def test_rig_projector_matches_each_camera():
     from geometry.rig import Rig
     from tracker.measurement import RigProjector as _RigProjector
 
-    cams = [look_at_camera(f"c{i}", p, (0.0, 30.0, 2.0), focal_px=f, width=1280, height=720)
-            for i, (p, f) in enumerate([((-4, 0, 0), 900.0), ((5, 1, 2), 1100.0), ((0, -2, 6), 1400.0)])]
+    cams = [
+        look_at_camera(f"c{i}", p, (0.0, 30.0, 2.0), focal_px=f, width=1280, height=720)
+        for i, (p, f) in enumerate([((-4, 0, 0), 900.0), ((5, 1, 2), 1100.0), ((0, -2, 6), 1400.0)])
+    ]
     rig = Rig(tuple(cams))
     pts = np.random.default_rng(8).uniform([-10, 10, -3], [10, 60, 8], (25, 3))
     uv, J, z = _RigProjector(rig.cameras).project([2, 0], pts)
@@ -199,7 +209,13 @@ def test_adaptive_process_noise_rises_on_a_manoeuvre_and_decays_after():
     for k in range(180):
         t = k / 30
         # a 0.5 s, 8 m/s² climb braked back to a hover: the drone stays in view
-        a = np.array([0.0, 0.0, 8.0]) if 2.0 <= t < 2.5 else np.array([0.0, 0.0, -8.0]) if 2.5 <= t < 3.0 else np.zeros(3)
+        a = (
+            np.array([0.0, 0.0, 8.0])
+            if 2.0 <= t < 2.5
+            else np.array([0.0, 0.0, -8.0])
+            if 2.5 <= t < 3.0
+            else np.zeros(3)
+        )
         v = v + a / 30
         p = p + v / 30
         r = tracker.step(_frame(k, t, p[None], rng, sigma=0.5))
@@ -225,8 +241,17 @@ def test_fixed_process_noise_when_adaptation_is_off():
     assert np.all(tracker.state.tracks.q_scale == 1.0)
 
 
-def _circle_flight(cfg: TrackerConfig, *, range_m: float, radius_m: float, speed_mps: float, frames: int,
-                   settle_s: float, seed: int, probe) -> tuple[float, list]:
+def _circle_flight(
+    cfg: TrackerConfig,
+    *,
+    range_m: float,
+    radius_m: float,
+    speed_mps: float,
+    frames: int,
+    settle_s: float,
+    seed: int,
+    probe,
+) -> tuple[float, list]:
     """A drone circling at ``range_m`` (coordinated turn, σ = 0.5 px): RMS position error after
     ``settle_s`` and ``probe(tracker, t, w)`` sampled on those frames."""
     rng = np.random.default_rng(seed)
@@ -248,7 +273,9 @@ def test_a_steady_turn_is_tracked_without_lag_by_the_acceleration_estimate():
     # centripetal acceleration, and with it fed into the prediction the error is smaller
     # than with the estimate off.
     def accel(tracker, t, w):  # (estimate, truth)
-        return tracker.state.tracks.accel_in_mps2[0].copy(), -3.0 * w * w * np.array([np.cos(w * t), np.sin(w * t), 0.0])
+        return tracker.state.tracks.accel_in_mps2[0].copy(), -3.0 * w * w * np.array(
+            [np.cos(w * t), np.sin(w * t), 0.0]
+        )
 
     kw = dict(range_m=20.0, radius_m=3.0, speed_mps=3.0, frames=240, settle_s=3.0, seed=21, probe=accel)
     on, probes = _circle_flight(TrackerConfig(pixel_sigma_px=0.5), **kw)
@@ -416,10 +443,17 @@ def test_a_camera_clock_offset_in_the_rig_is_applied():
     from dataclasses import replace as dc_replace
 
     from geometry.rig import Rig
+
     rig = Rig(cameras=(RIG.camera("left"), dc_replace(RIG.camera("right"), time_offset_s=0.02)))
     tracker = MultiDroneTracker(rig, TrackerConfig())
-    frame = FrameDetections(0, 1.0, {"left": CameraDetections.empty(), "right": CameraDetections(
-        np.array([[900.0, 500.0]]), np.zeros((1, 2)), np.ones(1))})
+    frame = FrameDetections(
+        0,
+        1.0,
+        {
+            "left": CameraDetections.empty(),
+            "right": CameraDetections(np.array([[900.0, 500.0]]), np.zeros((1, 2)), np.ones(1)),
+        },
+    )
     tracker.step(frame)
     assert tracker.state.det_shift[1].tolist() == [pytest.approx(0.02)]
 
@@ -435,9 +469,13 @@ def test_point_detections_track_as_well_as_boxes():
 
     s = build_scenario("maneuver", seed=2, duration_s=8.0)
     scores = {}
-    for kind, det in (("boxes", s.detections), ("points", dc_replace(s.detections, sizes_px=np.zeros_like(s.detections.sizes_px)))):
-        frames = frames_from_table(s.rig, det, n_frames=s.meta["n_frames"], fps=s.meta["params"]["fps"],
-                                   dropped=s.meta["dropped_frames"])
+    for kind, det in (
+        ("boxes", s.detections),
+        ("points", dc_replace(s.detections, sizes_px=np.zeros_like(s.detections.sizes_px))),
+    ):
+        frames = frames_from_table(
+            s.rig, det, n_frames=s.meta["n_frames"], fps=s.meta["params"]["fps"], dropped=s.meta["dropped_frames"]
+        )
         tracker = MultiDroneTracker(s.rig, TrackerConfig())
         scores[kind] = evaluate(s.truth, collect_tracks(tracker.step(f) for f in frames))
     assert scores["points"].num_switches <= scores["boxes"].num_switches

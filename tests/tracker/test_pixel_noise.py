@@ -13,7 +13,10 @@ def _feed(est: PixelNoiseEstimator, rng, sigmas, *, frames=200, per_frame=20, ou
         views = rng.integers(0, len(sigmas), per_frame)
         state_px = state_ratio * np.asarray(sigmas)[views]
         A = np.eye(2) * (state_px**2)[:, None, None]
-        y = rng.normal(0.0, 1.0, (per_frame, 2)) * state_px[:, None] + rng.normal(0.0, 1.0, (per_frame, 2)) * np.asarray(sigmas)[views, None]
+        y = (
+            rng.normal(0.0, 1.0, (per_frame, 2)) * state_px[:, None]
+            + rng.normal(0.0, 1.0, (per_frame, 2)) * np.asarray(sigmas)[views, None]
+        )
         bad = rng.random(per_frame) < outlier_frac
         y[bad] += rng.normal(0.0, 15.0, (int(bad.sum()), 2))
         est.observe(k * 0.1, views, y, A)

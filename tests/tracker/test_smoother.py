@@ -22,15 +22,18 @@ ACCEL_STD_MPS2 = 3.0
 H = np.hstack([np.eye(3), np.zeros((3, 3))])
 
 
-def filtered_track(rng: np.random.Generator, times_s: np.ndarray, *, coast_prob: float = 0.2,
-                   sigma_m: float = 0.05) -> tuple[np.ndarray, np.ndarray, list, list]:
+def filtered_track(
+    rng: np.random.Generator, times_s: np.ndarray, *, coast_prob: float = 0.2, sigma_m: float = 0.05
+) -> tuple[np.ndarray, np.ndarray, list, list]:
     """Filter a random CV-ish flight with filterpy: states, covariances, Fs, Qs per sample."""
     T = times_s.size
     truth = np.zeros((T, 6))
     truth[0] = np.concatenate([rng.uniform(-10, 10, 3), rng.normal(0, 2, 3)])
     for k in range(1, T):
         dt = times_s[k] - times_s[k - 1]
-        truth[k] = cv_transition(dt) @ truth[k - 1] + rng.multivariate_normal(np.zeros(6), cv_process_noise(dt, 1.0) + 1e-12 * np.eye(6))
+        truth[k] = cv_transition(dt) @ truth[k - 1] + rng.multivariate_normal(
+            np.zeros(6), cv_process_noise(dt, 1.0) + 1e-12 * np.eye(6)
+        )
     kf = KalmanFilter(dim_x=6, dim_z=3)
     kf.x = truth[0] + np.concatenate([rng.normal(0, 0.1, 3), rng.normal(0, 1, 3)])
     kf.P = np.diag([0.01] * 3 + [4.0] * 3)
@@ -93,9 +96,11 @@ def test_segments_equal_tracks_smoothed_one_by_one() -> None:
     start = 0
     for n in lengths:
         if n:
-            xe, Pe = rts_smooth(x[start:start + n], P[start:start + n], times[start:start + n], accel_std_mps2=ACCEL_STD_MPS2)
-            assert_close(x_s[start:start + n], xe, 1e-12)
-            assert_close(P_s[start:start + n], Pe, 1e-12)
+            xe, Pe = rts_smooth(
+                x[start : start + n], P[start : start + n], times[start : start + n], accel_std_mps2=ACCEL_STD_MPS2
+            )
+            assert_close(x_s[start : start + n], xe, 1e-12)
+            assert_close(P_s[start : start + n], Pe, 1e-12)
         start += n
 
 
@@ -110,8 +115,7 @@ def test_last_sample_is_the_filtered_one_and_smoothing_shrinks_covariance() -> N
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 40), coast=st.floats(0.0, 0.9),
-       dt_max=st.floats(0.001, 0.5))
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 40), coast=st.floats(0.0, 0.9), dt_max=st.floats(0.001, 0.5))
 def test_smoothed_covariances_are_symmetric_positive_definite(seed, n, coast, dt_max) -> None:
     rng = np.random.default_rng(seed)
     times = np.cumsum(rng.uniform(0.0, dt_max, n))
@@ -129,21 +133,33 @@ def test_empty_and_single_row() -> None:
     np.testing.assert_array_equal(P1, np.eye(6)[None])
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"x": np.zeros((3, 5))}, r"x must have shape \(R, 6\)"),
-    ({"P": np.zeros((3, 6))}, r"P must have shape \(3, 6, 6\)"),
-    ({"times_s": np.array([0.0, 0.2, 0.1])}, r"must not decrease within a segment: row 2"),
-    ({"lengths": np.array([2, 2])}, r"adding up to 3 rows"),
-    ({"accel_std_mps2": 0.0}, r"accel_std_mps2 must be finite and > 0"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"x": np.zeros((3, 5))}, r"x must have shape \(R, 6\)"),
+        ({"P": np.zeros((3, 6))}, r"P must have shape \(3, 6, 6\)"),
+        ({"times_s": np.array([0.0, 0.2, 0.1])}, r"must not decrease within a segment: row 2"),
+        ({"lengths": np.array([2, 2])}, r"adding up to 3 rows"),
+        ({"accel_std_mps2": 0.0}, r"accel_std_mps2 must be finite and > 0"),
+    ],
+)
 def test_bad_input_is_named(kwargs, message) -> None:
-    args = {"x": np.zeros((3, 6)), "P": np.broadcast_to(np.eye(6), (3, 6, 6)), "times_s": np.array([0.0, 0.1, 0.2]),
-            "lengths": np.array([3]), "accel_std_mps2": 1.0} | kwargs
+    args = {
+        "x": np.zeros((3, 6)),
+        "P": np.broadcast_to(np.eye(6), (3, 6, 6)),
+        "times_s": np.array([0.0, 0.1, 0.2]),
+        "lengths": np.array([3]),
+        "accel_std_mps2": 1.0,
+    } | kwargs
     with pytest.raises(InputError, match=message):
-        rts_smooth_segments(args["x"], args["P"], args["times_s"], args["lengths"], accel_std_mps2=args["accel_std_mps2"])
+        rts_smooth_segments(
+            args["x"], args["P"], args["times_s"], args["lengths"], accel_std_mps2=args["accel_std_mps2"]
+        )
 
 
 def test_time_may_restart_between_segments() -> None:
     P = np.broadcast_to(np.eye(6), (4, 6, 6))
-    x, _ = rts_smooth_segments(np.zeros((4, 6)), P, np.array([0.0, 1.0, 0.0, 1.0]), np.array([2, 2]), accel_std_mps2=1.0)
+    x, _ = rts_smooth_segments(
+        np.zeros((4, 6)), P, np.array([0.0, 1.0, 0.0, 1.0]), np.array([2, 2]), accel_std_mps2=1.0
+    )
     assert x.shape == (4, 6)

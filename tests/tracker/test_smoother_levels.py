@@ -51,17 +51,25 @@ def test_segments_take_per_row_levels_in_row_order() -> None:
     t1, t2 = np.arange(30) / 30.0, np.arange(20) / 25.0
     l1, l2 = rng.uniform(0.5, 4.0, 30), rng.uniform(0.5, 4.0, 20)
     a, b = _filtered(rng, t1, l1), _filtered(rng, t2, l2)
-    x, P = rts_smooth_segments(np.concatenate([a[0], b[0]]), np.concatenate([a[1], b[1]]), np.concatenate([t1, t2]),
-                               np.array([30, 20]), accel_std_mps2=np.concatenate([l1, l2]))
+    x, P = rts_smooth_segments(
+        np.concatenate([a[0], b[0]]),
+        np.concatenate([a[1], b[1]]),
+        np.concatenate([t1, t2]),
+        np.array([30, 20]),
+        accel_std_mps2=np.concatenate([l1, l2]),
+    )
     np.testing.assert_allclose(x[:30], rts_smooth(a[0], a[1], t1, accel_std_mps2=l1)[0], rtol=0, atol=1e-12)
     np.testing.assert_allclose(x[30:], rts_smooth(b[0], b[1], t2, accel_std_mps2=l2)[0], rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("levels, message", [
-    (np.ones(3), r"shape \(4,\)"),
-    (np.array([1.0, 0.0, 1.0, 1.0]), "finite and > 0, got 0.0"),
-    (np.array([1.0, np.nan, 1.0, 1.0]), "finite and > 0, got nan"),
-])
+@pytest.mark.parametrize(
+    "levels, message",
+    [
+        (np.ones(3), r"shape \(4,\)"),
+        (np.array([1.0, 0.0, 1.0, 1.0]), "finite and > 0, got 0.0"),
+        (np.array([1.0, np.nan, 1.0, 1.0]), "finite and > 0, got nan"),
+    ],
+)
 def test_bad_levels_are_named(levels: np.ndarray, message: str) -> None:
     x, P = np.zeros((4, 6)), np.broadcast_to(np.eye(6), (4, 6, 6)).copy()
     with pytest.raises(InputError, match=message):
@@ -74,7 +82,9 @@ def test_a_known_input_is_the_prediction_of_an_accelerating_flight() -> None:
     t = np.arange(40) / 30.0
     a = np.array([1.5, -0.5, 2.0])
     v0 = np.array([4.0, -1.0, 0.5])
-    x = np.concatenate([np.array([1.0, 2.0, 3.0]) + t[:, None] * v0 + 0.5 * t[:, None] ** 2 * a, v0 + t[:, None] * a], axis=1)
+    x = np.concatenate(
+        [np.array([1.0, 2.0, 3.0]) + t[:, None] * v0 + 0.5 * t[:, None] ** 2 * a, v0 + t[:, None] * a], axis=1
+    )
     P = np.broadcast_to(np.diag([0.01] * 3 + [0.1] * 3), (40, 6, 6)).copy()
     x_in, _ = rts_smooth(x, P, t, accel_std_mps2=0.5, input_mps2=np.tile(a, (40, 1)))
     np.testing.assert_allclose(x_in, x, rtol=0, atol=1e-9)

@@ -39,8 +39,9 @@ A, B = np.array([-1.0, 12.0, 0.0]), np.array([1.5, 20.0, 0.03])
 def test_crossed_pair_with_leftovers_favours_the_swap():
     held_a, held_b = _px(LEFT, [B]), _px(RIGHT, [A])  # the ghost: B's left view with A's right view
     free_a, free_b = _px(LEFT, [A]), _px(RIGHT, [B])
-    llr, found = swap_log_likelihood(F, held_a, held_b, free_a, free_b, sigma_d_px=SIGMA_D, gate2=GATE2,
-                                     admissible_ab=_always, admissible_ba=_always)
+    llr, found = swap_log_likelihood(
+        F, held_a, held_b, free_a, free_b, sigma_d_px=SIGMA_D, gate2=GATE2, admissible_ab=_always, admissible_ba=_always
+    )
     assert found[0]
     d = epipolar_distances(F, held_a, held_b)[0, 0] / SIGMA_D
     left = epipolar_distances(F, free_a, free_b)[0, 0] / SIGMA_D
@@ -51,33 +52,46 @@ def test_crossed_pair_with_leftovers_favours_the_swap():
 def test_true_pair_next_to_a_free_drone_does_not_favour_the_swap():
     held_a, held_b = _px(LEFT, [A]), _px(RIGHT, [A])
     free_a, free_b = _px(LEFT, [B]), _px(RIGHT, [B])  # a drone not yet tracked, its pair exact
-    llr, found = swap_log_likelihood(F, held_a, held_b, free_a, free_b, sigma_d_px=SIGMA_D, gate2=GATE2,
-                                     admissible_ab=_always, admissible_ba=_always)
+    llr, found = swap_log_likelihood(
+        F, held_a, held_b, free_a, free_b, sigma_d_px=SIGMA_D, gate2=GATE2, admissible_ab=_always, admissible_ba=_always
+    )
     assert found[0] and llr[0] < 0
 
 
 def test_no_swap_without_admissible_partners():
     held_a, held_b = _px(LEFT, [B]), _px(RIGHT, [A])
     free_a, free_b = _px(LEFT, [A]), _px(RIGHT, [B])
-    llr, found = swap_log_likelihood(F, held_a, held_b, free_a, free_b, sigma_d_px=SIGMA_D, gate2=GATE2,
-                                     admissible_ab=lambda n, k: np.zeros(np.size(n), bool), admissible_ba=_always)
+    llr, found = swap_log_likelihood(
+        F,
+        held_a,
+        held_b,
+        free_a,
+        free_b,
+        sigma_d_px=SIGMA_D,
+        gate2=GATE2,
+        admissible_ab=lambda n, k: np.zeros(np.size(n), bool),
+        admissible_ba=_always,
+    )
     assert not found[0] and llr[0] == 0.0
     far = _px(LEFT, [A + [0, 0, 1.0]])  # 80 px off the epipolar line: outside the gate
-    _, found = swap_log_likelihood(F, held_a, held_b, far, free_b, sigma_d_px=SIGMA_D, gate2=GATE2,
-                                   admissible_ab=_always, admissible_ba=_always)
+    _, found = swap_log_likelihood(
+        F, held_a, held_b, far, free_b, sigma_d_px=SIGMA_D, gate2=GATE2, admissible_ab=_always, admissible_ba=_always
+    )
     assert not found[0]
 
 
 def test_two_crossed_tracks_exchange_partners_and_true_ones_do_not():
     held_a = _px(LEFT, [A, B, [3.0, 15.0, 2.0]])
     crossed_b = _px(RIGHT, [B, A, [3.0, 15.0, 2.0]])  # tracks 0 and 1 crossed, track 2 alone
-    llr, partner = crossed_tracks_log_likelihood(F, held_a, crossed_b, np.array([0]), sigma_d_px=SIGMA_D,
-                                                 gate2=GATE2, admissible=_always)
+    llr, partner = crossed_tracks_log_likelihood(
+        F, held_a, crossed_b, np.array([0]), sigma_d_px=SIGMA_D, gate2=GATE2, admissible=_always
+    )
     assert partner.tolist() == [1, 0, -1]
     assert llr[0] == llr[1] > SWAP_DRIFT
     true_b = _px(RIGHT, [A, B, [3.0, 15.0, 2.0]])
-    llr, partner = crossed_tracks_log_likelihood(F, held_a, true_b, np.array([0, 1, 2]), sigma_d_px=SIGMA_D,
-                                                 gate2=GATE2, admissible=_always)
+    llr, partner = crossed_tracks_log_likelihood(
+        F, held_a, true_b, np.array([0, 1, 2]), sigma_d_px=SIGMA_D, gate2=GATE2, admissible=_always
+    )
     assert partner.tolist() == [-1, -1, -1] and np.all(llr == 0)  # no exchange lowers true pairs' residuals
 
 
@@ -91,8 +105,10 @@ def test_box_sizes_expose_two_crossed_drones_on_their_shared_epipolar_plane():
     size = {0: 0.35 * 960.0 / near[1], 1: 0.35 * 960.0 / far[1]}  # box px of a 0.35 m drone
     size_a, size_b = np.array([size[0], size[1]]), np.array([size[1], size[0]])
     from tracker.views import LeftoverMatcher
-    matcher = LeftoverMatcher(RIG.cameras, pixel_sigma_px=0.5, gate_sigmas=4.0, min_range_m=0.3, max_range_m=1000.0,
-                              size_ratio_sigma=0.3)
+
+    matcher = LeftoverMatcher(
+        RIG.cameras, pixel_sigma_px=0.5, gate_sigmas=4.0, min_range_m=0.3, max_range_m=1000.0, size_ratio_sigma=0.3
+    )
 
     def size_cost(n, m):
         return matcher.pair_size_cost(0, 1, held_a[n], crossed_b[m], size_a[n], size_b[m])
@@ -100,16 +116,24 @@ def test_box_sizes_expose_two_crossed_drones_on_their_shared_epipolar_plane():
     kw = {"sigma_d_px": SIGMA_D, "gate2": GATE2, "admissible": _always}
     llr, partner = crossed_tracks_log_likelihood(F, held_a, crossed_b, np.array([0]), **kw)
     assert partner.tolist() == [-1, -1]  # epipolar residuals alone: no evidence
-    llr, partner = crossed_tracks_log_likelihood(F, held_a, crossed_b, np.array([0]), size_cost=size_cost,
-                                                 own_size_cost=lambda n: size_cost(n, n), **kw)
+    llr, partner = crossed_tracks_log_likelihood(
+        F, held_a, crossed_b, np.array([0]), size_cost=size_cost, own_size_cost=lambda n: size_cost(n, n), **kw
+    )
     assert partner.tolist() == [1, 0] and llr[0] > 5 * SWAP_DRIFT
     true_b, true_size_b = _px(RIGHT, [near, far]), size_a
 
     def true_size_cost(n, m):
         return matcher.pair_size_cost(0, 1, held_a[n], true_b[m], size_a[n], true_size_b[m])
 
-    llr, partner = crossed_tracks_log_likelihood(F, held_a, true_b, np.array([0, 1]), size_cost=true_size_cost,
-                                                 own_size_cost=lambda n: true_size_cost(n, n), **kw)
+    llr, partner = crossed_tracks_log_likelihood(
+        F,
+        held_a,
+        true_b,
+        np.array([0, 1]),
+        size_cost=true_size_cost,
+        own_size_cost=lambda n: true_size_cost(n, n),
+        **kw,
+    )
     assert partner.tolist() == [-1, -1] and np.all(llr == 0)
 
 
@@ -189,8 +213,12 @@ def test_ghost_heirs_take_ids_only_when_near_and_unambiguous():
     rng = np.random.default_rng(0)
     tracker = MultiDroneTracker(RIG, TrackerConfig(pixel_sigma_px=0.5))
     for k in range(8):
-        views = {cam.name: CameraDetections(cam.project(np.stack([A, B])) + rng.normal(0, 0.5, (2, 2)),
-                                            np.zeros((2, 2)), np.ones(2)) for cam in (LEFT, RIGHT)}
+        views = {
+            cam.name: CameraDetections(
+                cam.project(np.stack([A, B])) + rng.normal(0, 0.5, (2, 2)), np.zeros((2, 2)), np.ones(2)
+            )
+            for cam in (LEFT, RIGHT)
+        }
         tracker.step(FrameDetections(frame=k, time_s=k / 30, views=views))
     tr = tracker.state.tracks
     assert len(tr) == 2 and np.all(tr.status == int(TrackStatus.CONFIRMED))

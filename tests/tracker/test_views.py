@@ -18,12 +18,20 @@ CAMERAS_3 = CAMERAS_2 + (TOP,)
 
 
 def matcher(cameras, *, min_range_m: float = 0.5, max_range_m: float = 500.0) -> LeftoverMatcher:
-    return LeftoverMatcher(cameras, pixel_sigma_px=SIGMA_PX, gate_sigmas=4.0,
-                           min_range_m=min_range_m, max_range_m=max_range_m)
+    return LeftoverMatcher(
+        cameras, pixel_sigma_px=SIGMA_PX, gate_sigmas=4.0, min_range_m=min_range_m, max_range_m=max_range_m
+    )
 
 
-def separated_points(rng: np.random.Generator, n: int, cameras, *, hidden_from=(), y_range=(10.0, 30.0),
-                     apart_from: np.ndarray | None = None) -> np.ndarray:
+def separated_points(
+    rng: np.random.Generator,
+    n: int,
+    cameras,
+    *,
+    hidden_from=(),
+    y_range=(10.0, 30.0),
+    apart_from: np.ndarray | None = None,
+) -> np.ndarray:
     """n points seen by every camera in ``cameras`` (none in ``hidden_from``), well apart.
 
     The stereo pair is rectified (horizontal epipolar lines), so points are kept 25 px
@@ -144,13 +152,17 @@ def test_points_outside_the_range_limits_give_no_candidate() -> None:
     assert wide.det_index.shape[0] == 3  # all three when the limits allow
 
 
-@pytest.mark.parametrize("views", [
-    [None, None],
-    [np.zeros((0, 2)), np.zeros((0, 2))],
-    [np.zeros((0, 2)), np.array([[100.0, 200.0]])],
-    [np.array([[100.0, 200.0]]), None],
-    [None, np.array([[100.0, 200.0], [300.0, 400.0]])],
-], ids=["none", "both-empty", "one-empty", "right-absent", "left-absent"])
+@pytest.mark.parametrize(
+    "views",
+    [
+        [None, None],
+        [np.zeros((0, 2)), np.zeros((0, 2))],
+        [np.zeros((0, 2)), np.array([[100.0, 200.0]])],
+        [np.array([[100.0, 200.0]]), None],
+        [None, np.array([[100.0, 200.0], [300.0, 400.0]])],
+    ],
+    ids=["none", "both-empty", "one-empty", "right-absent", "left-absent"],
+)
 def test_empty_or_absent_views_give_no_candidates(views) -> None:
     cand = matcher(CAMERAS_2).match(views)
     assert cand.positions_world.shape == (0, 3)
@@ -186,8 +198,9 @@ def test_size_cue_separates_drones_on_one_epipolar_line() -> None:
     assert abs(np.diff(left.project_ideal(points)[:, 1])[0]) < 1e-9
     sizes = 0.6 * 1000.0 / points[:, 1]  # 0.6 m drone: box size in px at each depth
     views = [cam.project_ideal(points) for cam in CAMERAS_2]
-    m = LeftoverMatcher(CAMERAS_2, pixel_sigma_px=SIGMA_PX, gate_sigmas=4.0, min_range_m=0.5,
-                        max_range_m=500.0, size_ratio_sigma=0.2)
+    m = LeftoverMatcher(
+        CAMERAS_2, pixel_sigma_px=SIGMA_PX, gate_sigmas=4.0, min_range_m=0.5, max_range_m=500.0, size_ratio_sigma=0.2
+    )
     for order in ([0, 1], [1, 0]):  # whatever the detection order in the right view
         cand = m.match([views[0], views[1][order]], sizes_px=[sizes, sizes[order]])
         np.testing.assert_array_equal(np.asarray(order)[cand.det_index[:, 1]], cand.det_index[:, 0])
