@@ -106,7 +106,8 @@ RANDOM_FIGURES = [
     ("idf1", "IDF1", "low"),
     ("idsw_per_drone_min", "ID switches per drone-minute", "high"),
     ("rmse_m", "position RMSE, m", "high"),
-    ("nees_median", "NEES confirmed (median over rows)", "high"),
+    ("nees_mean", "NEES confirmed, mean over rows (ANEES)", "high"),
+    ("nees_median", "NEES confirmed, median over rows (consistent: 2.37)", "high"),
     ("rmse_ratio", "RMSE / oracle RMSE", "high"),
 ]
 
@@ -442,7 +443,6 @@ def summarise_random(rows: list[dict]) -> dict[str, Any]:
         ("oracle_idf1", "low"),
         ("oracle_rmse_m", "high"),
         ("oracle_nees_median", "high"),
-        ("nees_mean", "high"),
         ("oracle_nees_mean", "high"),
         ("mota_1m", "low"),
         ("oracle_mota_1m", "low"),
@@ -467,6 +467,7 @@ ORACLE_OF = {
     "idf1": "oracle_idf1",
     "rmse_m": "oracle_rmse_m",
     "nees_median": "oracle_nees_median",
+    "nees_mean": "oracle_nees_mean",
 }
 
 
@@ -495,9 +496,6 @@ def print_random_set(
     for key, title, worst in RANDOM_FIGURES:
         target, ok = _random_target(key, summ[key]["median"], summ[key]["worst_decile"])
         line(title, key, worst, ORACLE_OF.get(key), f"{target:<26s} {mark(ok)}")
-    line(
-        "NEES confirmed (mean over rows)", "nees_mean", "high", "oracle_nees_mean", "(consistent: mean 3, median 2.37)"
-    )
     line("MOTA at 1 m, every visible row", "mota_1m", "low", "oracle_mota_1m", "(evaluate's defaults, for reference)")
     if verbose:
         print(
@@ -523,7 +521,7 @@ def _random_target(key: str, med: float, wd: float) -> tuple[str, bool | None]:
         return "median >= 0.97, p10 >= 0.90", med >= 0.97 and wd >= 0.90
     if key == "rmse_ratio":
         return "median <= 1.5", med <= 1.5
-    if key == "nees_median":
+    if key == "nees_mean":  # ANEES: a consistent filter's mean 3-D NEES is 3
         return "median 2 .. 4.5", 2.0 <= med <= 4.5
     return "", None
 

@@ -56,12 +56,10 @@ def random_table(doc: dict[str, Any]) -> str:
     mota_ok = mota_met(judged, "mota")
     oracle_ok = mota_met(judged, "oracle_mota")
     ratio = judged["rmse_ratio"]["median"]
-    nees = judged["nees_median"]["median"]
+    # The issue's band 2-4.5 brackets 3, the mean (ANEES) of a consistent filter's 3-D NEES:
+    # judged on each seed's mean over rows; the median over rows (2.37 when consistent) is shown
+    # beside it as the shape of the distribution.
     nees_mean = judged["nees_mean"]["median"]
-    nees_note = (
-        f" (median of row means {num(nees_mean, '.2f')}: "
-        f"{'in' if NEES_BAND[0] <= nees_mean <= NEES_BAND[1] else 'out of'} the band)"
-    )
     rows = [
         [
             "MOTA",
@@ -79,15 +77,15 @@ def random_table(doc: dict[str, Any]) -> str:
             verdict(ratio <= RATIO_MEDIAN),
         ],
         [
-            "NEES of confirmed tracks: median over rows (oracle)",
-            *cell("nees_median", "oracle_nees_median", ".2f"),
-            f"median {NEES_BAND[0]:g}–{NEES_BAND[1]:g} (consistent: 2.37)",
-            verdict(NEES_BAND[0] <= nees <= NEES_BAND[1]) + nees_note,
+            "NEES of confirmed tracks: mean over rows, ANEES (oracle)",
+            *cell("nees_mean", "oracle_nees_mean", ".2f"),
+            f"median over seeds {NEES_BAND[0]:g}–{NEES_BAND[1]:g} (consistent: 3)",
+            verdict(NEES_BAND[0] <= nees_mean <= NEES_BAND[1]),
         ],
         [
-            "NEES of confirmed tracks: mean over rows (oracle)",
-            *cell("nees_mean", "oracle_nees_mean", ".2f"),
-            "(consistent: 3)",
+            "NEES of confirmed tracks: median over rows (oracle)",
+            *cell("nees_median", "oracle_nees_median", ".2f"),
+            "(consistent: 2.37; lower: most rows' covariance errs large, a few small)",
             "",
         ],
         ["MOTA, every visible row counted (oracle)", *cell("mota_1m", "oracle_mota_1m", ".3f"), "reference", ""],
