@@ -41,7 +41,7 @@ from benchmarks.figures_provenance import provenance  # noqa: E402
 from geometry.triangulation import triangulate  # noqa: E402
 from scenarios.catalog import build_scenario  # noqa: E402
 from scenarios.metrics import evaluate, range_error_in_band  # noqa: E402
-from swarmtrack.pipeline import collect_tracks, frames_from_table  # noqa: E402
+from swarmtrack.pipeline import collect_tracks, scenario_frames  # noqa: E402
 from tracker.config import TrackerConfig  # noqa: E402
 from tracker.multi_tracker import MultiDroneTracker  # noqa: E402
 from tracker.types import CameraDetections, FrameDetections  # noqa: E402
@@ -64,12 +64,7 @@ FIGURES: dict = {}
 def run(name: str, seed: int, *, config: TrackerConfig | None = None, **overrides):
     """Simulate, track in memory, evaluate. Returns (scenario, results, evaluation, tracker_secs)."""
     s = build_scenario(name, seed=seed, **overrides)
-    params = s.meta["params"]
-    frames = list(
-        frames_from_table(
-            s.rig, s.detections, n_frames=s.meta["n_frames"], fps=params["fps"], dropped=s.meta["dropped_frames"]
-        )
-    )
+    frames = list(scenario_frames(s))
     tracker = MultiDroneTracker(s.rig, config or TrackerConfig())  # default settings unless a section says otherwise
     t0 = time.perf_counter()
     results = [tracker.step(f) for f in frames]
@@ -299,15 +294,7 @@ def bench_speed() -> None:
     for n, name, target in [(10, "swarm-50", 2000), (100, "swarm-50", 1000), (1000, "lightshow-1000", 60)]:
         kw = {"n_drones": n} if name == "swarm-50" else {}
         s = build_scenario(name, seed=1, duration_s=10.0, **kw)
-        frames = list(
-            frames_from_table(
-                s.rig,
-                s.detections,
-                n_frames=s.meta["n_frames"],
-                fps=s.meta["params"]["fps"],
-                dropped=s.meta["dropped_frames"],
-            )
-        )
+        frames = list(scenario_frames(s))
         for motion in ("cv", "imm"):
             base = LIGHTSHOW_CONFIG if name == "lightshow-1000" else TrackerConfig()
             config = TrackerConfig(

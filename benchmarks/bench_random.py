@@ -85,7 +85,7 @@ from geometry.errors import InputError  # noqa: E402
 from scenarios.catalog import SCENARIOS, build_scenario  # noqa: E402
 from scenarios.metrics import evaluate  # noqa: E402
 from scenarios.tables import DetectionTable, TruthTable  # noqa: E402
-from swarmtrack.pipeline import collect_tracks, frames_from_table  # noqa: E402
+from swarmtrack.pipeline import collect_tracks, scenario_frames  # noqa: E402
 from tracker.config import TrackerConfig  # noqa: E402
 from tracker.multi_tracker import MultiDroneTracker  # noqa: E402
 
@@ -116,15 +116,7 @@ RANDOM_FIGURES = [
 
 
 def frames_of(s) -> list:
-    return list(
-        frames_from_table(
-            s.rig,
-            s.detections,
-            n_frames=s.meta["n_frames"],
-            fps=s.meta["params"]["fps"],
-            dropped=s.meta["dropped_frames"],
-        )
-    )
+    return list(scenario_frames(s))
 
 
 def track_default(s) -> tuple[dict[str, np.ndarray], float]:
