@@ -21,6 +21,27 @@ from tracker.state import TrackerState, one_view_span
 from tracker.track_table import COASTING, TENTATIVE
 
 
+def likeliest_pairs(
+    rows: np.ndarray, cols: np.ndarray, d2: np.ndarray, logdet: np.ndarray, gate: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """One-to-one matching of gated candidate pairs by likelihood, not by distance alone.
+
+    ``d2`` is each pair's squared Mahalanobis distance (every one inside the χ² gate) and
+    ``logdet`` the log-determinant of its innovation covariance. The cost is the Gaussian
+    negative log-likelihood ``d2 + logdet``: an old track unseen for ten seconds has a
+    prediction so wide that any drone lies inside its gate at a small ``d2``, and only the
+    determinant says that a track lost a moment ago, whose tight gate the new one also
+    passes, explains it far better. Every gated pair still beats leaving both unmatched, so
+    as many pairs are matched as before.
+    """
+    if rows.size == 0:
+        empty = np.zeros(0, np.int64)
+        return empty, empty.copy()
+    cost = d2 + logdet
+    cost = cost - cost.min()
+    return assign(rows, cols, cost, miss_cost=float(cost.max()) + gate + 1.0)
+
+
 class Reacquirer(Role):
     """Each test takes newly confirmed ``rows`` and returns {row: old ID} for those that
     continue an old track (the coasting and one-view ones also return the old tracks' rows,
@@ -72,6 +93,7 @@ class Reacquirer(Role):
         )
         near = (dist * dist <= self._gate6 * spread) & (dist < self.config.reacquire_max_dist_m)
         d2 = np.full(dist.shape, np.inf)
+        logdet = np.zeros(dist.shape)
         a, b = np.nonzero(near)
         if a.size:
             diff = new.x[a] - x_d[b]
@@ -82,8 +104,9 @@ class Reacquirer(Role):
             S[loose, :3, 3:] = 0.0
             S[loose, 3:, :3] = 0.0
             d2[a, b] = np.einsum("ki,ki->k", diff, np.linalg.solve(S, diff[..., None])[..., 0])
+            logdet[a, b] = np.linalg.slogdet(S)[1]
         r, c = np.nonzero((d2 < self._gate6) & (dist < self.config.reacquire_max_dist_m))
-        mr, mc = assign(r, c, d2[r, c], miss_cost=self._gate6)
+        mr, mc = likeliest_pairs(r, c, d2[r, c], logdet[r, c], self._gate6)
         result = {int(rows[a]): int(dm.ids[b]) for a, b in zip(mr, mc)}
         rest = np.setdiff1d(np.arange(len(dm)), mc)
         self._st.dormant = dm.select(rest)
@@ -112,7 +135,7 @@ class Reacquirer(Role):
         d2 = np.einsum("abi,abi->ab", diff, np.linalg.solve(S, diff[..., None])[..., 0])
         dist = np.linalg.norm(diff[..., :3], axis=2)
         r, c = np.nonzero((d2 < self._gate6) & (dist < self.config.reacquire_max_dist_m))
-        mr, mc = assign(r, c, d2[r, c], miss_cost=self._gate6)
+        mr, mc = likeliest_pairs(r, c, d2[r, c], np.linalg.slogdet(S[r, c])[1], self._gate6)
         return {int(rows[a]): int(tr.ids[coasting[b]]) for a, b in zip(mr, mc)}, coasting[mc]
 
     def take_over_one_view(self, rows: np.ndarray, taken: np.ndarray) -> tuple[dict[int, int], np.ndarray]:
