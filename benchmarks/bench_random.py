@@ -43,12 +43,13 @@ track IDs matched to each drone, and the median 3-D error of the matches at 60-9
 from the *nearest camera* (the cameras stand around a field; a rig centre would lie in the
 middle of it). Targets: >= 95 % within 1 m, one ID per drone, median <= 0.15 m. The oracle's
 figures are printed beside. Then the "overlay" case: four drones at once, MOTA and IDF1 (at
-1 m). The scenario is built once with ``n_drones=4`` (four flights drawn from the seed) when
-it takes that; otherwise, or with ``--overlay copies``, the one drone's flight is overlaid on
-itself at four time offsets (0, 1/8, 2/8, 3/8 of the flight): copy k at frame f is the drone
-at frame f + k F/8, its detections moved to frame f with their exposure times shifted alike,
-for the frames that exist (copy k is absent from the last k F/8 frames); clutter of copy 0
-only. The overlay flight lasts ``--overlay-duration`` (60 s) to keep a full run short.
+1 m). By default (``--overlay copies``, the case issue 13 scores on a real flight) the one
+drone's flight is overlaid on itself at four time offsets (0, 1/8, 2/8, 3/8 of the flight),
+so four drones fly one path seconds apart: copy k at frame f is the drone at frame
+f + k F/8, its detections moved to frame f with their exposure times shifted alike, for the
+frames that exist (copy k is absent from the last k F/8 frames); clutter of copy 0 only.
+``--overlay auto`` builds the scenario with ``n_drones=4`` (four flights drawn from the seed)
+when it takes that, and falls back to the copies otherwise. The overlay flight lasts ``--overlay-duration`` (60 s) to keep a full run short.
 
 Seeds run in parallel over ``--jobs`` processes (default 2), the 4-minute flights first. A
 full run took 8.8 min of wall time on this project's two cores (1054 s of work, two thirds
@@ -626,8 +627,9 @@ def main() -> None:
     ap.add_argument(
         "--overlay",
         choices=("auto", "drones", "copies"),
-        default="auto",
-        help="overlay case: n_drones=4 when the scenario takes it (auto), or time-shifted copies",
+        default="copies",
+        help="overlay case: the flight on itself at four time offsets (copies, default), or n_drones=4"
+        " when the scenario takes it (auto)",
     )
     ap.add_argument(
         "--overlay-duration",
