@@ -74,11 +74,6 @@ class BlobConfig:
             raise DetectionError(f"max_detections must be >= 1, got {self.max_detections}")
 
 
-def blob_response(gray: np.ndarray, config: BlobConfig) -> np.ndarray:
-    """(H, W) float32 response: how much darker (brighter) each pixel is than its local sky."""
-    return _response_and_background(gray, config)[0]
-
-
 def _response_and_background(gray: np.ndarray, config: BlobConfig) -> tuple[np.ndarray, np.ndarray]:
     """The response and the background estimate (closing for dark, opening for bright; float32)."""
     # Pad by replication: it keeps a sky gradient monotone up to the edge, and closing or
