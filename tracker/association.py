@@ -153,10 +153,49 @@ def _solve_components(rows: np.ndarray, cols: np.ndarray, gains: np.ndarray):
     col_of = np.empty(int(c_comp.max()) + 1, dtype=col_ids.dtype)
     col_of[c_comp] = col_ids[c_local[order]]
     g_sorted = gains[order]
-    for k, (lo, hi) in enumerate(zip(starts.tolist(), stops.tolist())):
+    n_rows, n_cols = r_last - r_first + 1, c_last - c_first + 1
+    pair2 = (n_rows == 2) & (n_cols == 2)
+    if pair2.any():  # the commonest crossing: two tracks, two detections, solved at once
+        yield from _solve_two_by_two(
+            np.flatnonzero(pair2), starts, stops, r_comp, c_comp, r_first, c_first, g_sorted, row_of, col_of
+        )
+    for k in np.flatnonzero(~pair2).tolist():
+        lo, hi = int(starts[k]), int(stops[k])
         r0, r1, c0, c1 = int(r_first[k]), int(r_last[k]) + 1, int(c_first[k]), int(c_last[k]) + 1
         yield _solve_dense(
             r_comp[lo:hi] - r0, c_comp[lo:hi] - c0, g_sorted[lo:hi], r1 - r0, c1 - c0, row_of[r0:r1], col_of[c0:c1]
+        )
+
+
+def _solve_two_by_two(comps, starts, stops, r_comp, c_comp, r_first, c_first, gains, row_of, col_of):
+    """Matched (rows, cols) of the components ``comps`` that have two rows and two columns
+    (their pairs ``starts[k]:stops[k]`` of the component-sorted arrays).
+
+    The optimum of a 2 × 2 gain matrix (0 where no pair) is the cheaper of its two
+    permutations; near ties go to the solver so the choice is the one it would make.
+    """
+    local = np.full(starts.size, -1, dtype=np.int64)
+    local[comps] = np.arange(comps.size)
+    comp_of_pair = local[np.repeat(np.arange(starts.size), stops - starts)]
+    pairs = np.flatnonzero(comp_of_pair >= 0)
+    k_of = comp_of_pair[pairs]
+    r0, c0 = r_first[comps], c_first[comps]
+    m = np.zeros((comps.size, 2, 2))  # 0 = "not matched": every real pair has a negative gain
+    np.minimum.at(m, (k_of, r_comp[pairs] - r0[k_of], c_comp[pairs] - c0[k_of]), gains[pairs])
+    straight, crossed = m[:, 0, 0] + m[:, 1, 1], m[:, 0, 1] + m[:, 1, 0]
+    tie = np.abs(straight - crossed) <= 1e-9 * np.maximum(np.abs(straight), np.abs(crossed))
+    col = np.zeros((comps.size, 2), dtype=np.int64)  # column of local rows 0 and 1
+    cross = crossed < straight
+    col[cross, 0], col[~cross, 1] = 1, 1
+    won = np.take_along_axis(m, col[:, :, None], axis=2)[:, :, 0] < 0.0
+    won[tie] = False
+    k, r = np.nonzero(won)
+    yield row_of[r0[k] + r], col_of[c0[k] + col[k, r]]
+    for j in np.flatnonzero(tie).tolist():
+        lo, hi = int(starts[comps[j]]), int(stops[comps[j]])
+        a, b = int(r0[j]), int(c0[j])
+        yield _solve_dense(
+            r_comp[lo:hi] - a, c_comp[lo:hi] - b, gains[lo:hi], 2, 2, row_of[a : a + 2], col_of[b : b + 2]
         )
 
 
