@@ -76,7 +76,7 @@ def paired_epipolar_distances(F: np.ndarray, ideal_a: np.ndarray, ideal_b: np.nd
     F = np.asarray(F, dtype=np.float64)
     l_b = a @ F[:, :2].T + F[:, 2]  # (N, 3) lines in b
     l_a = b @ F[:2, :] + F[2, :]  # (N, 3) lines in a
-    e = np.einsum("ni,ni->n", b, l_b[:, :2]) + l_b[:, 2]  # x_b' F x_a
+    e = (b[:, 0] * l_b[:, 0] + b[:, 1] * l_b[:, 1]) + l_b[:, 2]  # x_b' F x_a
     return (
         0.5
         * np.abs(e)

@@ -144,8 +144,11 @@ class Associator(Role):
         if rows.size == 0:
             return None
         sig2 = self._camnoise.sigma2[views]
-        lost = t - tr.view_seen_s[rows, views] > window
-        wide = lost & (tr.status[rows] != TENTATIVE) & (np.linalg.eigvalsh(A)[:, -1] > _WIDE_GATE * sig2)
+        lost = (t - tr.view_seen_s[rows, views] > window) & (tr.status[rows] != TENTATIVE)
+        if not any_true(lost):
+            return None  # the usual frame: every view of a confirmed track is current
+        wide = lost.copy()
+        wide[lost] = np.linalg.eigvalsh(A[lost])[:, -1] > _WIDE_GATE * sig2[lost]
         if not any_true(wide):
             return None
         keep = np.ones(rows.size, bool)

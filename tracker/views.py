@@ -64,6 +64,9 @@ class LeftoverMatcher:
         self._range = (min_range_m, max_range_m)
         self._center = np.mean([c.center_world for c in cameras], axis=0)
         self.centre = self._center  # (3,) rig centre (mean camera centre), m
+        # (a, b) -> (pixels a, pixels b, their epipolar distances): ``may_match`` and ``match``
+        # of one frame's leftovers compute the same matrices; kept until ``match`` ends
+        self._epi_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def set_pixel_sigma(self, pixel_sigma_px: float) -> None:
         """Use ``pixel_sigma_px`` (px per axis, the largest of the cameras' when they differ) for the
@@ -82,6 +85,14 @@ class LeftoverMatcher:
         cue: one drone seen from two cameras has boxes whose size ratio is the inverse of
         its depth ratio, which tells apart drones at different ranges on one epipolar line.
         """
+        try:
+            return self._match(ideal_px, sizes_px)
+        finally:
+            self._epi_cache.clear()  # (the frame's distance matrices: released)
+
+    def _match(
+        self, ideal_px: Sequence[np.ndarray | None], sizes_px: Sequence[np.ndarray | None] | None
+    ) -> StereoCandidates:
         sizes_px = sizes_px if sizes_px is not None else [None] * len(ideal_px)
         V = len(self._cameras)
         used = [np.zeros(0 if p is None else len(p), dtype=bool) for p in ideal_px]
@@ -95,8 +106,8 @@ class LeftoverMatcher:
                 a,
                 b,
                 F,
-                ideal_px[a][ia],
-                ideal_px[b][ib],
+                ideal_px[a] if ia.size == len(ideal_px[a]) else ideal_px[a][ia],  # (all: the cached distances)
+                ideal_px[b] if ib.size == len(ideal_px[b]) else ideal_px[b][ib],
                 None if sizes_px[a] is None else sizes_px[a][ia],
                 None if sizes_px[b] is None else sizes_px[b][ib],
                 others,
@@ -120,6 +131,17 @@ class LeftoverMatcher:
         ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(cov), axis=(1, 2))
         return StereoCandidates(X[ok], cov[ok], det[ok])
 
+    def _epipolar(self, a: int, b: int, F: np.ndarray, pa: np.ndarray, pb: np.ndarray, keep: bool) -> np.ndarray:
+        """``epipolar_distances(F, pa, pb)`` of views a, b, reused while called on the same
+        arrays; ``keep``: store it for the next call (``may_match``, then ``match``)."""
+        hit = self._epi_cache.get((a, b))
+        if hit is not None and hit[0] is pa and hit[1] is pb:
+            return hit[2]
+        dist = epipolar_distances(F, pa, pb)
+        if keep:
+            self._epi_cache[(a, b)] = (pa, pb, dist)
+        return dist
+
     def may_match(self, ideal_px: Sequence[np.ndarray | None]) -> bool:
         """False when :meth:`match` would find nothing: no camera pair has two leftovers
         within the epipolar gate of each other (checked without triangulating)."""
@@ -127,8 +149,9 @@ class LeftoverMatcher:
             pa, pb = ideal_px[a], ideal_px[b]
             if pa is None or pb is None or len(pa) == 0 or len(pb) == 0:
                 continue
-            if (epipolar_distances(F, pa, pb) < self._epi_gate_px).any():
+            if (self._epipolar(a, b, F, pa, pb, True) < self._epi_gate_px).any():
                 return True
+        self._epi_cache.clear()
         return False
 
     def _pairs_by_ambiguity(self, ideal_px) -> list:
@@ -148,7 +171,7 @@ class LeftoverMatcher:
             return pairs
         ambiguity = []
         for a, b, F in pairs:
-            n_gated = np.count_nonzero(epipolar_distances(F, ideal_px[a], ideal_px[b]) < self._epi_gate_px)
+            n_gated = np.count_nonzero(self._epipolar(a, b, F, ideal_px[a], ideal_px[b], True) < self._epi_gate_px)
             ambiguity.append(n_gated / max(1, min(len(ideal_px[a]), len(ideal_px[b]))))
         return [pairs[i] for i in np.argsort(ambiguity, kind="stable")]
 
@@ -221,7 +244,7 @@ class LeftoverMatcher:
         one-to-one choice: (ia, ib, DLT points (K, 3), costs (K,)), the cost being the squared
         epipolar distance in pixel sigmas plus, with box sizes ``sa``, ``sb`` (px), the size
         cue's. A detection with several partners here is ambiguous."""
-        dist = epipolar_distances(F, pa, pb)
+        dist = self._epipolar(a, b, F, pa, pb, False)
         ra, rb = np.nonzero(dist < self._epi_gate_px)
         if ra.size == 0:
             e = np.zeros(0, dtype=np.int64)
@@ -248,9 +271,10 @@ class LeftoverMatcher:
         if others:
             cost = cost + self._other_view_cost(X, (a, b), others)
         ma, mb = assign(ra, rb, cost, miss_cost=2.0 * (self._epi_gate_px / self._sigma) ** 2, shape=shape)
-        # the chosen pairs' points, looked up by (ra, rb) position
-        lookup = {(int(i), int(j)): k for k, (i, j) in enumerate(zip(ra, rb))}
-        sel = np.array([lookup[(int(i), int(j))] for i, j in zip(ma, mb)], dtype=np.int64)
+        # the chosen pairs' points, looked up by (ra, rb) position: the candidates come in
+        # row-major order (``np.nonzero``, then filtered), so their flat keys are sorted
+        keys = ra * shape[1] + rb
+        sel = keys.searchsorted(ma * shape[1] + mb)
         return ma, mb, X[sel] if sel.size else np.zeros((0, 3))
 
     def _other_view_cost(self, X: np.ndarray, pair: tuple[int, int], others) -> np.ndarray:
@@ -282,7 +306,7 @@ class LeftoverMatcher:
             best = np.full(X.shape[0], self._reproj_gate2)
             rows = np.flatnonzero(inside)
             if rows.size and free_px.shape[0]:
-                lam = np.linalg.eigvalsh(S[rows])[:, -1]
+                lam = _largest_eigenvalue_bound(S[rows])
                 hits = cKDTree(free_px).query_ball_point(uv[rows], np.sqrt(self._reproj_gate2 * lam))
                 counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
                 if counts.sum():
@@ -408,3 +432,13 @@ class LeftoverMatcher:
             if ideal_px[v] is not None and np.any(valid[:, v]):
                 pixels[valid[:, v], v] = ideal_px[v][det[valid[:, v], v]]
         return pixels, valid
+
+
+def _largest_eigenvalue_bound(S: np.ndarray) -> np.ndarray:
+    """(K,) an upper bound, tight to 1e-9, on the largest eigenvalue of symmetric 2 × 2 ``S``
+    (closed form, lower triangle as LAPACK reads it): a search radius that holds the gate
+    ellipse, which the exact Mahalanobis test then trims."""
+    a, b, d = S[:, 0, 0], S[:, 1, 0], S[:, 1, 1]
+    half = 0.5 * (a - d)
+    lam = 0.5 * (a + d) + np.sqrt(half * half + b * b)
+    return lam * (1.0 + 1e-9) + 1e-300
