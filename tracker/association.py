@@ -13,6 +13,8 @@ one 1000 × 1000 matrix).
 
 from __future__ import annotations
 
+from itertools import permutations
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix
@@ -154,12 +156,16 @@ def _solve_components(rows: np.ndarray, cols: np.ndarray, gains: np.ndarray):
     col_of[c_comp] = col_ids[c_local[order]]
     g_sorted = gains[order]
     n_rows, n_cols = r_last - r_first + 1, c_last - c_first + 1
-    pair2 = (n_rows == 2) & (n_cols == 2)
-    if pair2.any():  # the commonest crossing: two tracks, two detections, solved at once
-        yield from _solve_two_by_two(
-            np.flatnonzero(pair2), starts, stops, r_comp, c_comp, r_first, c_first, g_sorted, row_of, col_of
-        )
-    for k in np.flatnonzero(~pair2).tolist():
+    small = (n_rows <= _SMALL_SIDE) & (n_cols <= _SMALL_SIDE)
+    if small.any():  # crossings of two or three tracks (most components): solved at once per shape
+        code = n_rows * (_SMALL_SIDE + 1) + n_cols
+        for shape_code in np.unique(code[small]).tolist():
+            comps = np.flatnonzero(small & (code == shape_code))
+            shape = divmod(shape_code, _SMALL_SIDE + 1)
+            yield from _solve_small(
+                comps, shape, starts, stops, r_comp, c_comp, r_first, c_first, g_sorted, row_of, col_of
+            )
+    for k in np.flatnonzero(~small).tolist():
         lo, hi = int(starts[k]), int(stops[k])
         r0, r1, c0, c1 = int(r_first[k]), int(r_last[k]) + 1, int(c_first[k]), int(c_last[k]) + 1
         yield _solve_dense(
@@ -167,35 +173,58 @@ def _solve_components(rows: np.ndarray, cols: np.ndarray, gains: np.ndarray):
         )
 
 
-def _solve_two_by_two(comps, starts, stops, r_comp, c_comp, r_first, c_first, gains, row_of, col_of):
-    """Matched (rows, cols) of the components ``comps`` that have two rows and two columns
-    (their pairs ``starts[k]:stops[k]`` of the component-sorted arrays).
+def _matchings(n_r: int, n_c: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every complete matching of the smaller side of an ``n_r × n_c`` matrix: (M, L) row and
+    column indices, L = min(n_r, n_c)."""
+    if n_r <= n_c:
+        cols = np.array(list(permutations(range(n_c), n_r)), dtype=np.int64)
+        return np.broadcast_to(np.arange(n_r), cols.shape).copy(), cols
+    rows = np.array(list(permutations(range(n_r), n_c)), dtype=np.int64)
+    return rows, np.broadcast_to(np.arange(n_c), rows.shape).copy()
 
-    The optimum of a 2 × 2 gain matrix (0 where no pair) is the cheaper of its two
-    permutations; near ties go to the solver so the choice is the one it would make.
+
+_MATCHINGS = {(r, c): _matchings(r, c) for r in range(1, 4) for c in range(1, 4)}
+_SMALL_SIDE = 3  # components up to this many rows and columns are solved by enumeration
+
+
+def _solve_small(comps, shape, starts, stops, r_comp, c_comp, r_first, c_first, gains, row_of, col_of):
+    """Matched (rows, cols) of the components ``comps`` (their pairs ``starts[k]:stops[k]`` of
+    the component-sorted arrays), all of ``shape`` (rows, columns), both at most 3.
+
+    The solver's optimum of a gain matrix (0 where no pair) is its cheapest complete matching
+    of the smaller side; all of them are enumerated at once (at most six). Where another
+    matching costs the same to 1e-9 but keeps other pairs, the component goes to the solver,
+    so the choice is always the one it would make.
     """
+    n_r, n_c = shape
     local = np.full(starts.size, -1, dtype=np.int64)
     local[comps] = np.arange(comps.size)
     comp_of_pair = local[np.repeat(np.arange(starts.size), stops - starts)]
     pairs = np.flatnonzero(comp_of_pair >= 0)
     k_of = comp_of_pair[pairs]
     r0, c0 = r_first[comps], c_first[comps]
-    m = np.zeros((comps.size, 2, 2))  # 0 = "not matched": every real pair has a negative gain
+    m = np.zeros((comps.size, n_r, n_c))  # 0 = "not matched": every real pair has a negative gain
     np.minimum.at(m, (k_of, r_comp[pairs] - r0[k_of], c_comp[pairs] - c0[k_of]), gains[pairs])
-    straight, crossed = m[:, 0, 0] + m[:, 1, 1], m[:, 0, 1] + m[:, 1, 0]
-    tie = np.abs(straight - crossed) <= 1e-9 * np.maximum(np.abs(straight), np.abs(crossed))
-    col = np.zeros((comps.size, 2), dtype=np.int64)  # column of local rows 0 and 1
-    cross = crossed < straight
-    col[cross, 0], col[~cross, 1] = 1, 1
-    won = np.take_along_axis(m, col[:, :, None], axis=2)[:, :, 0] < 0.0
+    mr, mc = _MATCHINGS[(n_r, n_c)]
+    entries = m[:, mr, mc]  # (K, M, L)
+    totals = entries.sum(axis=2)
+    best = totals.argmin(axis=1)
+    # the pairs each matching keeps (its negative entries), as a bit code
+    bits = (1 << (mr * n_c + mc)).astype(np.int64)  # (M, L)
+    kept = ((entries < 0.0) * bits).sum(axis=2)  # (K, M)
+    K = np.arange(comps.size)
+    low = totals[K, best]
+    near = totals - low[:, None] <= 1e-9 * np.maximum(np.abs(totals), np.abs(low)[:, None])
+    tie = np.any(near & (kept != kept[K, best][:, None]), axis=1)
+    won = entries[K, best] < 0.0  # (K, L)
     won[tie] = False
-    k, r = np.nonzero(won)
-    yield row_of[r0[k] + r], col_of[c0[k] + col[k, r]]
-    for j in np.flatnonzero(tie).tolist():
-        lo, hi = int(starts[comps[j]]), int(stops[comps[j]])
-        a, b = int(r0[j]), int(c0[j])
+    k, j = np.nonzero(won)
+    yield row_of[r0[k] + mr[best[k], j]], col_of[c0[k] + mc[best[k], j]]
+    for t in np.flatnonzero(tie).tolist():
+        lo, hi = int(starts[comps[t]]), int(stops[comps[t]])
+        a, b = int(r0[t]), int(c0[t])
         yield _solve_dense(
-            r_comp[lo:hi] - a, c_comp[lo:hi] - b, gains[lo:hi], 2, 2, row_of[a : a + 2], col_of[b : b + 2]
+            r_comp[lo:hi] - a, c_comp[lo:hi] - b, gains[lo:hi], n_r, n_c, row_of[a : a + n_r], col_of[b : b + n_c]
         )
 
 

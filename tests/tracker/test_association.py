@@ -195,24 +195,26 @@ def test_sparse_path_equals_the_dense_path(monkeypatch: pytest.MonkeyPatch) -> N
 
 
 @pytest.mark.parametrize("integer_costs", [False, True], ids=["distinct-costs", "tied-costs"])
-def test_two_by_two_components_match_dense_scipy(integer_costs: bool) -> None:
-    """Many separate 2 × 2 crossings (the batched path), some with duplicate pairs or ties."""
+def test_small_components_match_dense_scipy(integer_costs: bool) -> None:
+    """Many separate crossings of 2-3 rows and 2-3 columns (solved by enumeration), some with
+    duplicate pairs, ties and missing pairs."""
     rng = np.random.default_rng(7 + integer_costs)
-    n_blocks = 120
     rows, cols = [], []
-    for b in range(n_blocks):
-        pairs = [(0, 0), (0, 1), (1, 0), (1, 1)]
-        keep = pairs if rng.random() < 0.5 else [pairs[i] for i in rng.choice(4, size=3, replace=False)]
-        keep = keep + ([keep[0]] if rng.random() < 0.2 else [])  # a duplicate pair now and then
-        rows += [2 * b + r for r, _ in keep]
-        cols += [2 * b + c for _, c in keep]
+    r_base = c_base = 0
+    for _ in range(150):
+        n_r, n_c = rng.integers(2, 4, size=2)
+        pairs = [(r, c) for r in range(n_r) for c in range(n_c) if rng.random() < 0.7]
+        pairs += [(r, r % n_c) for r in range(n_r)] + [(c % n_r, c) for c in range(n_c)]  # every row and column
+        pairs += [pairs[0]] if rng.random() < 0.2 else []  # a duplicate pair now and then
+        rows += [r_base + r for r, _ in pairs]
+        cols += [c_base + c for _, c in pairs]
+        r_base, c_base = r_base + n_r, c_base + n_c
     rows, cols = np.array(rows, np.int64), np.array(cols, np.int64)
     costs = rng.integers(0, 6, rows.size).astype(float) if integer_costs else rng.uniform(0.0, 12.0, rows.size)
-    n = 2 * n_blocks
-    assert n * n > association._DENSE_LIMIT
+    assert r_base * c_base > association._DENSE_LIMIT
     mr, mc = assign(rows, cols, costs, miss_cost=MISS)
-    got = total_cost(mr, mc, rows, cols, costs, n, MISS)
-    assert got == pytest.approx(dense_reference_total(rows, cols, costs, n, n, MISS), abs=1e-8)
+    got = total_cost(mr, mc, rows, cols, costs, r_base, MISS)
+    assert got == pytest.approx(dense_reference_total(rows, cols, costs, r_base, c_base, MISS), abs=1e-8)
 
 
 # ---------------------------------------------------------------- gating
