@@ -94,7 +94,29 @@ def spd_inverse(S: np.ndarray) -> np.ndarray:
     """
     if S.shape[-1] == 2:
         return _inverse_2x2(S)
+    if S.ndim == 3 and S.shape[0] >= _SWEEP_MIN_BATCH:
+        return _sweep_inverse(S)
     return np.linalg.inv(S)  # symmetric to round-off; the Joseph update tolerates that in its gain
+
+
+_SWEEP_MIN_BATCH = 64  # matrices; smaller batches go to LAPACK
+
+
+def _sweep_inverse(S: np.ndarray) -> np.ndarray:
+    """Inverses of SPD ``S (N, m, m)`` by Gauss–Jordan elimination without pivoting (stable for
+    SPD matrices), each entry of every matrix a contiguous (N,) row: one vector operation per
+    step instead of a LAPACK call per matrix."""
+    A = np.ascontiguousarray(S.transpose(1, 2, 0))  # (m, m, N)
+    m = A.shape[0]
+    for k in range(m):
+        inv_pivot = 1.0 / A[k, k]
+        A[k] *= inv_pivot
+        col = A[:, k].copy()  # (m, N)
+        col[k] = 0.0
+        A[:, k] = 0.0
+        A[k, k] = inv_pivot
+        A -= col[:, None, :] * A[k][None, :, :]
+    return np.ascontiguousarray(A.transpose(2, 0, 1))
 
 
 def _inverse_2x2(S: np.ndarray) -> np.ndarray:

@@ -400,6 +400,27 @@ def test_spd_inverse_inverts_ill_conditioned_blocks(m: int) -> None:
     np.testing.assert_allclose(S_inv, np.linalg.inv(S), rtol=0, atol=1e-6 * np.abs(S_inv).max())
 
 
+@pytest.mark.parametrize("m", [4, 6])
+def test_the_batched_sweep_inverse_equals_lapack_on_innovation_covariances(m: int) -> None:
+    """A large batch (the sweep path) gives LAPACK's inverses to ~1e-12, relative, on the
+    tracker's innovation covariances ``J P J' + I`` (whitened pixels), including far tracks
+    whose range uncertainty dominates; a small batch is LAPACK's own result."""
+    rng = np.random.default_rng(20 + m)
+    N = 500
+    assert N >= kalman._SWEEP_MIN_BATCH
+    J = rng.normal(size=(N, m, 3)) * rng.uniform(1.0, 100.0, (N, 1, 1))
+    B = rng.normal(size=(N, 3, 3)) * rng.uniform(1e-3, 3.0, (N, 1, 1))
+    S = J @ (B @ B.transpose(0, 2, 1)) @ J.transpose(0, 2, 1) + np.eye(m)
+    want = np.linalg.inv(S)
+    got = kalman.spd_inverse(S)
+    assert got.flags.c_contiguous
+    scale = np.abs(want).max(axis=(1, 2), keepdims=True)
+    assert np.abs(got - want).max(axis=(1, 2), keepdims=True).max() <= 1e-9 * scale.max()
+    assert np.all(np.abs(got - want) <= 1e-9 * scale)
+    small = S[: kalman._SWEEP_MIN_BATCH - 1]
+    assert np.array_equal(kalman.spd_inverse(small), np.linalg.inv(small))
+
+
 def test_the_isotropic_noise_shortcut_relinearises_the_same_rows():
     # With R = σ² I the step moves the predicted measurement by no more than the innovation,
     # so rows with a small innovation skip the relinearisation test: same posterior either way.
