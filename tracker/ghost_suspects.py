@@ -17,7 +17,7 @@ from tracker.context import Role, TrackerContext
 from tracker.data_association import free_detections
 from tracker.measurement import box_size
 from tracker.small_arrays import any_true, filled, true_indices
-from tracker.state import TrackerState
+from tracker.state import TrackerState, one_view_span
 from tracker.swap import SWAP_DRIFT, SWAP_THRESHOLD, crossed_tracks_log_likelihood, cusum, swap_log_likelihood
 from tracker.track_table import CONFIRMED
 
@@ -55,6 +55,35 @@ class GhostSuspects(Role):
         self._st.tracks = self._st.tracks.with_(short_streak=streak[alive])
         # A real drone misses one camera now and then; a ghost lacks its third view for good.
         return is_alive & short & (streak >= _GHOST_STREAK_FRAMES) & (self._st.pre_status == CONFIRMED)
+
+    def one_view_holders(self, assigned: np.ndarray, projections, views, alive: np.ndarray) -> np.ndarray:
+        """(N,) rows (pre-lifecycle) of live confirmed tracks that got exactly one view this frame
+        and have had one view for at least ``restore_repeat_s`` (s), while another camera that
+        delivered detections, and inside whose image they are predicted, gave them none. Their
+        detections are offered to the new-track matcher: a drone's two views that repeat where
+        the track is not replace a ghost's remnant (``tracker.initiation``)."""
+        N = assigned.shape[0]
+        out = np.zeros(N, bool)
+        if N == 0 or len(self._cameras) < 2:
+            return out
+        got = assigned >= 0
+        one = got.sum(axis=1) == 1
+        if not any_true(one):
+            return out
+        unseen_inside = np.zeros(N, bool)  # predicted inside a delivering camera that gave it nothing
+        for v, dets, _ in views:
+            proj = projections.get(v)
+            if proj is not None and len(dets):
+                unseen_inside |= ~got[:, v] & proj[2]
+        cand = one & unseen_inside & (self._st.pre_status == CONFIRMED)
+        if not any_true(cand):
+            return out
+        assert self._st.time is not None  # set by the frame's clock before any role runs
+        span = np.zeros(N)
+        span[alive] = one_view_span(self._st.tracks, self._st.time)  # post-lifecycle rows, this frame's update in
+        is_alive = np.zeros(N, bool)
+        is_alive[alive] = True
+        return cand & is_alive & (span >= self.config.restore_repeat_s)
 
     def swap_suspects(
         self, assigned: np.ndarray, views, alive: np.ndarray, projections

@@ -40,18 +40,31 @@ class Initiator(Role):
         super().__init__(ctx, state)
         self._camnoise, self._predictor, self._lifecycle = camera_noise, predictor, lifecycle
         self._deferred = PairHypotheses(ctx, state, camera_noise)
+        # one-view track ID -> (t s, point m, covariance m²) of its last candidate
+        self._lone_seen: dict[int, tuple] = {}
         self._no_candidates = self._matcher.match([None] * len(self._cameras))
         for column in vars(self._no_candidates).values():
             column.setflags(write=False)  # shared by every frame without candidates
 
     def spawn(
-        self, frame: int, t: float, leftovers, contested, views, events, assignments, swap_rows=None, size_suspects=None
+        self,
+        frame: int,
+        t: float,
+        leftovers,
+        contested,
+        views,
+        events,
+        assignments,
+        swap_rows=None,
+        size_suspects=None,
+        lone_rows=None,
     ):
         """Start tentative tracks from the pooled detections; returns (candidates, n_born, removed)
         where ``removed`` (post-lifecycle rows) are two-view tracks a three-view drone replaced, or
         (``swap_rows``, post-lifecycle) crossed pairs whose two detections both went to new pairs,
         or (``size_suspects``, post-lifecycle rows) pairs whose boxes disagree with their range
-        and one of whose detections went to a new pair."""
+        and one of whose detections went to a new pair, or (``lone_rows``, post-lifecycle) one-view
+        tracks whose detection a repeating stereo pair they do not fit took."""
         removed = np.zeros(len(self._st.tracks), bool)
         ideal_by_view = {v: ideal for v, _, ideal in views}
         sizes = {v: dets.sizes_px for v, dets, _ in views}
@@ -88,8 +101,12 @@ class Initiator(Role):
         swap_steal = np.zeros(K, bool)
         if swap_rows is not None and any_true(swap_rows):
             swap_steal = steals & np.all((owners < 0) | swap_rows[np.maximum(owners, 0)], axis=1)
+        lone_steal = np.zeros(K, bool)
+        if lone_rows is not None and any_true(lone_rows):
+            lone_steal = steals & (n_views >= 2) & np.all((owners < 0) | lone_rows[np.maximum(owners, 0)], axis=1)
+            lone_steal = self._repeated(t, cand.positions_world, cand.covariances, owners, lone_steal)
         keep = ~self._explained(cand.positions_world, cand.covariances, t) & (
-            ~uses_held | (steals & ((n_views >= 3) | swap_steal))
+            ~uses_held | (steals & ((n_views >= 3) | swap_steal | lone_steal))
         )
         if any_true(swap_steal):
             one_sided = set() if size_suspects is None else set(size_suspects.tolist())
@@ -109,6 +126,8 @@ class Initiator(Role):
                 why = "ghost: its two views' boxes disagree with its range (two drones paired)"
             elif swap_rows is not None and swap_rows[r]:
                 why = "ghost: its stereo pair is two drones crossed (pairing swap)"
+            elif lone_rows is not None and lone_rows[r]:
+                why = "ghost remnant: its one view pairs, repeatedly, with another camera's where it is not"
             else:
                 why = "ghost: two of its views belong to a drone seen by three cameras"
             events.append(self._lifecycle.removal_event(r, why, t, frame))
@@ -139,6 +158,34 @@ class Initiator(Role):
                 name = self._names[v]
                 assignments[name][leftovers[v][det[k, v]]] = ids[k]
         return cand, n + self._start_followed(ripe, t, frame, events, assignments), removed
+
+    def _repeated(
+        self, t: float, positions: np.ndarray, covariances: np.ndarray, owners: np.ndarray, which: np.ndarray
+    ) -> np.ndarray:
+        """(K,) ``which`` where every one-view track a candidate takes a detection from had a
+        candidate the previous time within ``restore_repeat_s`` (s) that the drone can have
+        moved to this one (``max_speed_mps`` × the interval plus 3 σ of both points): a clutter
+        point on the track's epipolar line pairs once, a drone's other view frame after frame."""
+        seen = {k: v for k, v in self._lone_seen.items() if t - v[0] <= self.config.restore_repeat_s}
+        out = np.zeros(which.size, bool)
+        ids = self._st.tracks.ids
+        now: dict[int, tuple] = {}
+        for k in true_indices(which):
+            X, C = positions[k], covariances[k]
+            ok = True
+            for r in np.unique(owners[k][owners[k] >= 0]).tolist():
+                tid = int(ids[r])
+                now[tid] = (t, X, C)
+                before = seen.get(tid)
+                if before is None or not 0.0 < t - before[0]:
+                    ok = False
+                    continue
+                reach = self.config.max_speed_mps * (t - before[0]) + 3.0 * np.sqrt(np.trace(before[2]) + np.trace(C))
+                ok &= bool(np.linalg.norm(X - before[1]) <= reach)
+            out[k] = ok
+        seen.update(now)
+        self._lone_seen = seen
+        return out
 
     def _new_tracks(
         self, ids: np.ndarray, x: np.ndarray, P: np.ndarray, born_s: np.ndarray, t: float, hits: np.ndarray

@@ -128,8 +128,9 @@ class MultiDroneTracker:
         assignments = self._assignment_map(views, assigned, ids_assigned, alive)
         holders = self._ghosts.two_view_holders(assigned, projections, views, alive)
         swapping, size_suspects = self._ghosts.swap_suspects(assigned, views, alive, projections)
-        holders |= swapping
-        swap_rows = owner = None
+        lone = self._ghosts.one_view_holders(assigned, projections, views, alive)
+        holders |= swapping | lone
+        swap_rows = lone_rows = owner = None
         if any_true(holders):
             owner = filled(assigned.shape, -1, dtype=np.int64)  # post-lifecycle row holding a contested detection
             post_row = filled(assigned.shape[0], -1, dtype=np.int64)
@@ -137,6 +138,8 @@ class MultiDroneTracker:
             owner[holders] = post_row[holders][:, None]
             swap_rows = np.zeros(alive.size, bool)
             swap_rows[post_row[swapping]] = True
+            lone_rows = np.zeros(alive.size, bool)
+            lone_rows[post_row[lone]] = True
             free = assigned.copy()
             free[holders] = -1  # their detections go back into the pool
         else:
@@ -152,7 +155,7 @@ class MultiDroneTracker:
             for v, idx in enumerate(pooled)
         ]
         candidates, n_new, removed = self._initiator.spawn(
-            frame.frame, t, pooled, contested, views, events, assignments, swap_rows, size_suspects
+            frame.frame, t, pooled, contested, views, events, assignments, swap_rows, size_suspects, lone_rows
         )
         if n_new or not all_alive or any_true(removed):
             keep_rows = ~removed
