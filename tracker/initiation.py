@@ -40,8 +40,9 @@ class Initiator(Role):
         super().__init__(ctx, state)
         self._camnoise, self._predictor, self._lifecycle = camera_noise, predictor, lifecycle
         self._deferred = PairHypotheses(ctx, state, camera_noise)
-        # one-view track ID -> (t s, point m, covariance m²) of its last candidate
-        self._lone_seen: dict[int, tuple] = {}
+        # one-view track ID -> (t s, point m, covariance m²) of ...
+        self._lone_seen: dict[int, list] = {}  # ... its last (up to three) candidates
+        self._lone_start: dict[int, float] = {}  # ... when its current run of candidates began (s)
         self._no_candidates = self._matcher.match([None] * len(self._cameras))
         for column in vars(self._no_candidates).values():
             column.setflags(write=False)  # shared by every frame without candidates
@@ -162,30 +163,57 @@ class Initiator(Role):
     def _repeated(
         self, t: float, positions: np.ndarray, covariances: np.ndarray, owners: np.ndarray, which: np.ndarray
     ) -> np.ndarray:
-        """(K,) ``which`` where every one-view track a candidate takes a detection from had a
-        candidate the previous time within ``restore_repeat_s`` (s) that the drone can have
-        moved to this one (``max_speed_mps`` × the interval plus 3 σ of both points): a clutter
-        point on the track's epipolar line pairs once, a drone's other view frame after frame."""
-        seen = {k: v for k, v in self._lone_seen.items() if t - v[0] <= self.config.restore_repeat_s}
+        """(K,) ``which`` where every one-view track a candidate takes a detection from has had,
+        frame after frame for at least ``restore_repeat_s`` (s), candidates that fly like a
+        drone: the first step no farther than ``max_speed_mps`` allows, each later one where the
+        last two predict it (constant velocity, ``manoeuvre_accel_mps2`` of slack), within the
+        χ²₃ gate of the points' covariances. A clutter point on the track's epipolar line pairs
+        at another range each time, a drone's other view frame after frame at the drone."""
+        keep_s = self.config.restore_repeat_s
+        seen = {k: v for k, v in self._lone_seen.items() if t - v[-1][0] <= keep_s}
         out = np.zeros(which.size, bool)
         ids = self._st.tracks.ids
-        now: dict[int, tuple] = {}
+        now: dict[int, list] = {}
         for k in true_indices(which):
-            X, C = positions[k], covariances[k]
+            point = (t, positions[k], covariances[k])
             ok = True
             for r in np.unique(owners[k][owners[k] >= 0]).tolist():
                 tid = int(ids[r])
-                now[tid] = (t, X, C)
-                before = seen.get(tid)
-                if before is None or not 0.0 < t - before[0]:
-                    ok = False
-                    continue
-                reach = self.config.max_speed_mps * (t - before[0]) + 3.0 * np.sqrt(np.trace(before[2]) + np.trace(C))
-                ok &= bool(np.linalg.norm(X - before[1]) <= reach)
+                chain = seen.get(tid, [])
+                if chain and t > chain[-1][0] and self._flies_on(chain, point):
+                    chain = chain[-2:] + [point] if len(chain) >= 2 else chain + [point]
+                    start = self._lone_start.get(tid, chain[0][0])
+                else:
+                    chain, start = [point], t
+                now[tid] = chain
+                self._lone_start[tid] = start
+                ok &= t - start >= keep_s
             out[k] = ok
         seen.update(now)
         self._lone_seen = seen
+        self._lone_start = {k: v for k, v in self._lone_start.items() if k in seen}
         return out
+
+    def _flies_on(self, chain: list, point: tuple) -> bool:
+        """Whether candidate ``point`` ``(t s, X m, C m²)`` continues ``chain`` (its last one
+        or two candidates) as a drone can fly."""
+        t, X, C = point
+        t2, X2, C2 = chain[-1]
+        dt2 = t - t2
+        if len(chain) == 1:
+            diff, S = X - X2, C + C2
+            allowance = self.config.max_speed_mps * dt2  # any velocity the drone may have
+        else:
+            t1, X1, C1 = chain[-2]
+            ratio = dt2 / (t2 - t1)
+            diff = X - (X2 + (X2 - X1) * ratio)
+            S = C + C2 * (1.0 + ratio) ** 2 + C1 * ratio**2
+            allowance = 0.5 * self.config.manoeuvre_accel_mps2 * dt2 * (dt2 + (t2 - t1))  # a velocity change
+        dist = float(np.linalg.norm(diff))
+        if dist <= allowance:
+            return True
+        diff = diff * (1.0 - allowance / dist)  # the part no admissible flight explains
+        return bool(diff @ np.linalg.solve(S, diff) <= self._gate3)
 
     def _new_tracks(
         self, ids: np.ndarray, x: np.ndarray, P: np.ndarray, born_s: np.ndarray, t: float, hits: np.ndarray
