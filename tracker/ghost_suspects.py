@@ -70,10 +70,10 @@ class GhostSuspects(Role):
         one = got.sum(axis=1) == 1
         if not any_true(one):
             return out
-        unseen_inside = np.zeros(N, bool)  # predicted inside a delivering camera that gave it nothing
+        unseen_inside = np.zeros(N, bool)  # predicted inside a crowded delivering camera that gave it nothing
         for v, dets, _ in views:
             proj = projections.get(v)
-            if proj is not None and len(dets):
+            if proj is not None and self._crowded(v, len(dets)):
                 unseen_inside |= ~got[:, v] & proj[2]
         cand = one & unseen_inside & (self._st.pre_status == CONFIRMED)
         if not any_true(cand):
@@ -84,6 +84,16 @@ class GhostSuspects(Role):
         is_alive = np.zeros(N, bool)
         is_alive[alive] = True
         return cand & is_alive & (span >= self.config.restore_repeat_s)
+
+    def _crowded(self, v: int, n_dets: int) -> bool:
+        """Whether camera ``v``'s ``n_dets`` detections put, on average, at least one on any
+        epipolar line's gate band (2 × ``epipolar_gate_px`` wide, as long as the image's longer
+        side): then a same-frame pairing is often a ghost, and a one-view track may be a
+        ghost's remnant. In a sparse scene a one-view track is a drone the camera misses, and
+        an object on its epipolar line is something else."""
+        cam = self._cameras[v]
+        band = 2.0 * self._matcher.epipolar_gate_px / min(cam.width, cam.height)
+        return n_dets * band >= 1.0
 
     def swap_suspects(
         self, assigned: np.ndarray, views, alive: np.ndarray, projections
