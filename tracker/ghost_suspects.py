@@ -160,7 +160,7 @@ class GhostSuspects(Role):
                 # q = num / den = (size_a z_a / (size_b z_b))² = exp(2 m): a χ² m² / var above
                 # 2 × drift needs |m| > 2 σ sqrt(drift) (var >= 2 σ²); most frames no pair comes near
                 num, den = (box_a[:, 0] * box_a[:, 1]) * (za * za), (box_b[:, 0] * box_b[:, 1]) * (zb * zb)
-                lim = self._size_q_limit ** (self._matcher.size_sigma / self.config.size_ratio_sigma)
+                lim = self._size_q_limit
                 if not (has_young or pending) and not any_true((num > den * lim) | (num * lim < den)):
                     return out, None  # the usual frame: every pair's boxes agree with its range, no score to keep
                 cost = self._matcher.size_cost_of_depths(

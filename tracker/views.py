@@ -55,7 +55,6 @@ class LeftoverMatcher:
             (a, b, fundamental_matrix(cameras[a], cameras[b])) for a, b in combinations(range(len(cameras)), 2)
         ]
         self._size_sigma = size_ratio_sigma
-        self._size_quant_px2 = 1.0  # variance of a box side's absolute error (px²): a pixel
         self._size_range_m = (float(size_range_m[0]), float(size_range_m[1]))
         self._epi_gate_sigmas = gate_sigmas
         self.epipolar_gate2 = gate_sigmas**2  # gate on (distance / epipolar_sigma_px)²
@@ -68,17 +67,6 @@ class LeftoverMatcher:
         # (a, b) -> (pixels a, pixels b, their epipolar distances): ``may_match`` and ``match``
         # of one frame's leftovers compute the same matrices; kept until ``match`` ends
         self._epi_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-
-    def set_size_sigma(self, size_ratio_sigma: float, quantisation_px2: float = 1.0) -> None:
-        """Use ``size_ratio_sigma`` (relative std of box sizes) and ``quantisation_px2`` (the
-        variance of a box side's absolute error, px²) for the size cue from now on."""
-        self._size_sigma = float(size_ratio_sigma)
-        self._size_quant_px2 = float(quantisation_px2)
-
-    @property
-    def size_sigma(self) -> float:
-        """The relative std of box sizes the size cue uses now."""
-        return self._size_sigma
 
     def set_pixel_sigma(self, pixel_sigma_px: float) -> None:
         """Use ``pixel_sigma_px`` (px per axis, the largest of the cameras' when they differ) for the
@@ -394,7 +382,7 @@ class LeftoverMatcher:
     def _size_mismatch2(self, sa: np.ndarray, sb: np.ndarray, za: np.ndarray, zb: np.ndarray) -> np.ndarray:
         """``(ln(sa/sb) - ln(zb/za))² / var`` for known sizes (px) and depths (m)."""
         mismatch = np.log((sa * za) / (sb * zb))
-        var = (2 * self._size_sigma**2) + self._size_quant_px2 * (1.0 / (sa * sa) + 1.0 / (sb * sb))
+        var = (2 * self._size_sigma**2) + 1.0 / (sa * sa) + 1.0 / (sb * sb)
         return mismatch * mismatch / var
 
     def _admissible(self, X: np.ndarray, views: Sequence[int]) -> np.ndarray:
