@@ -152,6 +152,9 @@ def test_a_stop_signal_keeps_every_finished_frame_in_every_output(
          "--detections", str(long_flight / "detections.csv"), "--out", str(out), "--rrd", str(rrd),
          "--stream", f"jsonl:{jsonl}", "--progress", "off"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # the signal at its default disposition, whatever this run inherited: under nohup SIGHUP
+        # arrives ignored, and the product keeps an inherited ignore (swarmtrack.pipeline.interrupt)
+        preexec_fn=lambda: signal.signal(signum, signal.SIG_DFL),
     )  # fmt: skip
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 150_000):
