@@ -348,8 +348,8 @@ def overlay_copies(s, copies: int):
     T, D = s.truth, s.detections
     t_obs = getattr(D, "t_obs_s", None)
     truth_parts, det_parts = [], []
-    for k in range(copies):
-        off = k * n_frames // (2 * copies)
+    offsets = [k * n_frames // (2 * copies) for k in range(copies)]
+    for k, off in enumerate(offsets):
         keep_t = T.frame >= off
         shift_t = times[T.frame[keep_t]] - times[T.frame[keep_t] - off]
         truth_parts.append(
@@ -387,7 +387,27 @@ def overlay_copies(s, copies: int):
     det_table = DetectionTable(**{k: v[order] for k, v in det.items() if k in allowed})
     if "t_obs_s" in det and "t_obs_s" not in allowed:
         object.__setattr__(det_table, "t_obs_s", det["t_obs_s"][order])
-    return type(s)(s.rig, truth_table, det_table, dict(s.meta))
+    meta = dict(s.meta)
+    meta["dropped_frames"] = _overlaid_drops(meta.get("dropped_frames"), n_frames, offsets)
+    return type(s)(s.rig, truth_table, det_table, meta)
+
+
+def _overlaid_drops(dropped: dict | None, n_frames: int, offsets: list[int]) -> dict | None:
+    """The frames a camera delivers no image in the overlay: those where no copy delivers one
+    (copy ``k``'s frame ``f`` is the flight's frame ``f + offsets[k]``, absent past its end).
+    Keeping the flight's own drops would throw away every copy's detections that land on
+    them (three in five of a 25 fps camera's on a 59.94 fps clock)."""
+    if not dropped:
+        return dropped
+    frames = np.arange(n_frames)
+    out = {}
+    for cam, drops in dropped.items():
+        lost = np.zeros(n_frames + max(offsets) + 1, bool)
+        lost[n_frames:] = True  # past the flight's end: nothing to deliver
+        lost[np.asarray(sorted(drops), dtype=np.int64)] = True
+        everywhere = np.logical_and.reduce([lost[frames + off] for off in offsets])
+        out[cam] = frames[everywhere].tolist()
+    return out
 
 
 # --------------------------------------------------------------------------- pool and report
