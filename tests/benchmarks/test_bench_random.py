@@ -51,3 +51,18 @@ def test_overlay_copies_are_the_flight_shifted_in_time() -> None:
         assert np.allclose(o.detections.time_s[det], s.truth.time_s[o.detections.frame[det]])
     assert np.count_nonzero(o.detections.truth_id < 0) == np.count_nonzero(s.detections.truth_id < 0)
     assert np.all(np.diff(o.detections.frame) >= 0)
+
+
+def test_overlay_frames_keep_every_copy_s_detections() -> None:
+    """A camera slower than the frame clock drops frames; a shifted copy's detections land on
+    frames the flight itself dropped, and must still reach the tracker."""
+    from swarmtrack.pipeline import scenario_frames
+
+    s = build_scenario("consumer-network", seed=0, duration_s=4.0)
+    assert any(s.meta["dropped_frames"].values()), "the case needs cameras that drop frames"
+    o = overlay_copies(s, 4)
+    delivered = sum(len(v.centers_px) for f in scenario_frames(o) for v in f.views.values())
+    assert delivered == o.detections.frame.size
+    # a frame is dropped only where no copy delivers: never more drops than the flight had
+    for cam, drops in o.meta["dropped_frames"].items():
+        assert set(drops) <= set(s.meta["dropped_frames"][cam])
