@@ -75,12 +75,33 @@ class Associator(Role):
             S_all[:, 1, 1] += r
         S_inv, logdet, extent = gating_inverse_2x2(S_all)
         *_, centre, reach = self._projector.subset(seen_views)
-        inside_v = (depth_v > MIN_DEPTH_M) & (np.abs(uv_v - centre) <= reach).all(axis=-1)
-        inside = inside_v.reshape(-1)
+        off_centre = np.abs(uv_v - centre)
+        in_front = depth_v > MIN_DEPTH_M
+        inside_v = in_front & (off_centre <= reach).all(axis=-1)
         uv_rows, J_rows, inside_rows, depth_rows = list(uv_v), list(J_v), list(inside_v), list(depth_v)
         for k, (v, _) in enumerate(seen):
             projections[v] = (uv_rows[k], J_rows[k], inside_rows[k], depth_rows[k])
-        radius = np.where(inside, np.sqrt(self._gate2 * extent), np.nan)  # the gate ellipse's box
+        half_box = np.sqrt(self._gate2 * extent)  # the gate ellipse's box (px)
+        # A confirmed track that one camera alone follows is gated in the other images its
+        # gate box reaches, not only those its prediction falls in: its range, dead-reckoned,
+        # may project outside a second camera's image while the drone, inside it, lies well
+        # within the gate. (The followed view pins the bearing; a coasting or tentative
+        # track has no such anchor, and a wide gate would only feed it clutter.)
+        lv = tr.last_views
+        t_now = self._st.time if self._st.time is not None else -np.inf
+        followed = (
+            (lv != 0)
+            & ((lv & (lv - 1)) == 0)
+            & (tr.status != TENTATIVE)
+            & (t_now - tr.last_update_s <= self.config.restore_repeat_s)
+        )
+        if any_true(followed):
+            reaches = (off_centre <= reach + half_box.reshape(depth_v.shape)[..., None]).all(axis=-1)
+            elsewhere = (lv[None, :] & (1 << np.asarray(seen_views))[:, None]) == 0  # (V', N)
+            gated = inside_v | (in_front & reaches & followed[None, :] & elsewhere)
+        else:
+            gated = inside_v
+        radius = np.where(gated.reshape(-1), half_box, np.nan)
         dets_px = np.concatenate([ideal for _, ideal in seen])
         det_view = np.arange(len(seen)).repeat([len(ideal) for _, ideal in seen])
         det_offset = [0]
