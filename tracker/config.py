@@ -6,9 +6,9 @@ import math
 from dataclasses import dataclass, field, fields
 
 import numpy as np
-from scipy.stats import chi2
 
 from geometry.errors import InputError
+from tracker.chi_square import chi2_quantile
 from tracker.imm import ImmConfig
 
 _INT_FIELDS = ("confirm_hits", "confirm_window", "iekf_iterations")
@@ -291,4 +291,4 @@ class TrackerConfig:
 
     def gate_chi2(self, dof: int) -> float:
         """Chi-square gate for a ``dof``-dimensional innovation at ``gate_prob``."""
-        return float(chi2.ppf(self.gate_prob, dof))
+        return chi2_quantile(self.gate_prob, dof)

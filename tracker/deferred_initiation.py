@@ -23,10 +23,10 @@ from __future__ import annotations
 from typing import cast
 
 import numpy as np
-from scipy.stats import chi2
 
 from tracker import kalman
 from tracker.association import gate_pairs_mahalanobis
+from tracker.chi_square import chi2_quantiles
 from tracker.context import Role, TrackerContext
 from tracker.measurement import MIN_DEPTH_M, gating_inverse_2x2, stacked_projection
 from tracker.motion import cv_process_noise, cv_transition
@@ -113,8 +113,7 @@ class PairHypotheses(Role):
                     self.dof[rows[sized]] += 1.0
             self.updates[rows] += 1
         # dof takes a few values (whole updates, size cues): the quantile once per value
-        dof, at = np.unique(np.maximum(self.dof, 1.0), return_inverse=True)
-        bound = chi2.ppf(_CONSISTENCY_PROB, dof)[at]
+        bound = chi2_quantiles(_CONSISTENCY_PROB, np.maximum(self.dof, 1.0))
         speed2 = np.square(self.x[:, 3:]).sum(axis=1)
         keep = (self.misses <= _MAX_MISSES) & (self.nis <= bound) & (speed2 <= self.config.max_speed_mps**2)
         keep &= ~self._outscored(both)

@@ -9,7 +9,8 @@ One model, three speeds of access, all the same formulas:
 
 * :func:`cv_transition`, :func:`cv_process_noise` — one step, built at configuration time;
   ``Q`` is filterpy's ``Q_discrete_white_noise(dim=2, block_size=3, order_by_dim=False)``
-  itself, so the reference and the model cannot drift apart;
+  itself, so the reference and the model cannot drift apart (filterpy is loaded at the first
+  ``Q``, and only its ``common/discretization.py``: see :func:`_q_discrete_white_noise`);
 * :func:`cv_models` — the same pair cached and read-only, for a filter whose frame
   intervals repeat (a fixed-rate camera);
 * :func:`cv_models_batched` and :func:`cv_predicted_position_covariance` — the hot paths
@@ -19,10 +20,13 @@ One model, three speeds of access, all the same formulas:
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+from collections.abc import Callable
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
 
 #: the state's position and velocity slices
 POSITION = slice(0, 3)
@@ -44,8 +48,38 @@ def cv_process_noise(dt_secs: float, accel_std_mps2: float) -> np.ndarray:
     return (accel_std_mps2 * accel_std_mps2) * _unit_process_noise(float(dt_secs))
 
 
+@lru_cache(maxsize=1)
+def _q_discrete_white_noise() -> Callable[..., np.ndarray]:
+    """filterpy's ``Q_discrete_white_noise``, without running filterpy's package ``__init__``.
+
+    ``import filterpy.common`` first executes ``filterpy/__init__.py``, which imports every
+    subpackage (``kalman``, ``stats`` and through it ``scipy.stats``, ...): about two seconds
+    at start-up, for one function. That function lives in ``filterpy/common/discretization.py``,
+    which imports only numpy and ``scipy.linalg``; this loads that one file of the installed
+    filterpy (found without importing the package) as a private module, so the code that
+    builds ``Q`` is still filterpy's own. Where filterpy is already imported, or its files are
+    not laid out that way (another version), the ordinary import is used."""
+    if "filterpy.common" not in sys.modules:
+        spec = importlib.util.find_spec("filterpy")
+        roots = [] if spec is None or spec.submodule_search_locations is None else spec.submodule_search_locations
+        for root in roots:
+            path = Path(root) / "common" / "discretization.py"
+            part = importlib.util.spec_from_file_location("_swarmtrack_filterpy_discretization", path)
+            if not path.is_file() or part is None or part.loader is None:
+                continue
+            module = importlib.util.module_from_spec(part)
+            part.loader.exec_module(module)
+            function = getattr(module, "Q_discrete_white_noise", None)
+            if callable(function):
+                return function
+    from filterpy.common import Q_discrete_white_noise
+
+    return Q_discrete_white_noise
+
+
 @lru_cache(maxsize=256)
 def _unit_process_noise(dt_secs: float) -> np.ndarray:
+    Q_discrete_white_noise = _q_discrete_white_noise()
     Q = np.asarray(
         Q_discrete_white_noise(dim=2, dt=dt_secs, var=1.0, block_size=3, order_by_dim=False), dtype=np.float64
     )

@@ -28,12 +28,12 @@ from pathlib import Path
 from typing import IO, cast
 
 import numpy as np
-from scipy.stats import chi2
 
 from geometry.errors import InputError
 from geometry.rig import Rig
 from swarmtrack.cuas import threat
 from swarmtrack.geodesy import GeodeticOrigin, enu_to_geodetic
+from tracker.chi_square import chi2_quantile
 from tracker.config import TrackerConfig
 from tracker.multi_tracker import MultiDroneTracker
 from tracker.types import STATUS_NAMES, FrameDetections, FrameResult
@@ -132,7 +132,7 @@ _NIS_LIMITS: dict[int, float] = {}
 
 def _nis_limit(dof: int) -> float:
     if dof not in _NIS_LIMITS:
-        _NIS_LIMITS[dof] = float(chi2.ppf(_CONSISTENCY_QUANTILE, dof)) if dof > 0 else np.inf
+        _NIS_LIMITS[dof] = chi2_quantile(_CONSISTENCY_QUANTILE, dof) if dof > 0 else np.inf
     return _NIS_LIMITS[dof]
 
 
