@@ -20,13 +20,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Union
+from typing import TYPE_CHECKING, Any, Union
 
-import jsonschema
 import numpy as np
 
 from geometry.errors import InputError, located
 from swarmtrack.io.atomic import PathLike
+
+if TYPE_CHECKING:  # jsonschema is imported where a file is validated: a run without assets skips it
+    import jsonschema
 
 ASSETS_VERSION = 1
 DEFAULT_HORIZON_S = 10.0
@@ -122,6 +124,8 @@ def _from_points(data: Any, source: str) -> Assets:
 
 @lru_cache(maxsize=4)
 def _validator(pointer: str) -> jsonschema.protocols.Validator:
+    import jsonschema
+
     schema = json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
     if pointer != "#":
         schema = {"$ref": pointer, "$defs": schema["$defs"]}
@@ -132,6 +136,8 @@ def _validator(pointer: str) -> jsonschema.protocols.Validator:
 
 def _validate(data: Any, validator: Any, source: str, *, prefix: str = "") -> None:
     """The most relevant schema error as one line naming the field."""
+    import jsonschema
+
     error = jsonschema.exceptions.best_match(validator.iter_errors(data))
     if error is None:
         return
