@@ -10,7 +10,6 @@ import numpy as np
 
 from geometry.errors import located
 from swarmtrack.io.atomic import PathLike, atomic_write_text
-from swarmtrack.io.number_text import Column, format_block
 from swarmtrack.io.table import (
     COVARIANCE_COLUMNS,
     COVARIANCE_INDEX,
@@ -203,7 +202,7 @@ class TracksWriter:
             require()  # a missing pymap3d is one line before any tracking
             columns += GEODETIC_COLUMNS
             fields += [FMT_DEGREE, FMT_DEGREE, FMT_METRE]
-        self._fields = tuple(fields)  # one printf-style field per column
+        self._row_format = ",".join(fields) + "\n"
         try:
             self._file = open(path, "w", encoding="utf-8", newline="")
         except OSError as err:
@@ -235,22 +234,17 @@ class TracksWriter:
             raise ValueError(f"unknown track status values {np.unique(status).tolist()}")
         n = keep.size
         states = np.asarray(result.states)[keep]
-        # frame and time are the same on every row: their text once (the row format's own fields)
-        head = (self._fields[0] + "," + self._fields[1]) % (result.frame, float(result.time_s))
-        cols: list[np.ndarray] = [np.asarray(result.track_ids)[keep], *states.T]
-        cols.append(np.where(status == int(TrackStatus.CONFIRMED), "confirmed", "coasting"))
+        cols = [[result.frame] * n, [float(result.time_s)] * n, np.asarray(result.track_ids)[keep].tolist()]
+        cols += states.T.tolist()
+        cols.append(np.where(status == int(TrackStatus.CONFIRMED), "confirmed", "coasting").tolist())
         if self.with_covariance:
             P = np.asarray(result.covariances)[keep]
-            cols += [P[:, r, c] for r, c in COVARIANCE_INDEX]
+            cols += [P[:, r, c].tolist() for r, c in COVARIANCE_INDEX]
         if self.origin is not None:
             from swarmtrack.geodesy import enu_to_geodetic
 
-            cols += list(enu_to_geodetic(states[:, :3], self.origin).T)
-        # numpy builds the text a column at a time: the same bytes as ``%`` with these fields,
-        # several times faster (swarmtrack.io.number_text)
-        fields = [Column("c", head.encode("ascii")), *map(Column.of_format, self._fields[2:], cols)]
-        block = format_block(fields, n)
-        self._write(block.decode("ascii"))
+            cols += enu_to_geodetic(states[:, :3], self.origin).T.tolist()
+        self._write(format_rows(self._row_format, cols))
         self.rows_written += n
 
     def _write(self, text: str) -> None:
