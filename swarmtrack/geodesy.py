@@ -11,6 +11,7 @@ Heights are ellipsoidal (WGS84), metres. Angles are degrees.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -75,11 +76,34 @@ def require() -> None:
     _pymap3d()
 
 
+#: the last conversions (origin, the points' bits, result), newest first, for ``enu_to_geodetic``'s repeats
+_RECENT: list[tuple[GeodeticOrigin, np.ndarray, np.ndarray]] = []
+_RECENT_SIZE = 4
+_RECENT_LOCK = threading.Lock()
+
+
 def enu_to_geodetic(points_m: np.ndarray, origin: GeodeticOrigin) -> np.ndarray:
-    """World points (N, 3) (east, north, up, m) -> (N, 3) ``[lat_deg, lon_deg, alt_m]`` (WGS84)."""
+    """World points (N, 3) (east, north, up, m) -> (N, 3) ``[lat_deg, lon_deg, alt_m]`` (WGS84).
+
+    The last few conversions are remembered: with several outputs on, each frame's sinks ask
+    for the same points (two SAPIENT sinks' predicted positions, tracks.csv's rows), and one
+    pymap3d conversion costs about a millisecond. A repeat (same origin, the same points bit for
+    bit, in the same order) gets a copy of the same result."""
     p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+    with _RECENT_LOCK:
+        for seen_origin, seen_points, seen_result in _RECENT:
+            if (
+                seen_origin == origin
+                and seen_points.shape == p.shape
+                and np.array_equal(seen_points, p.view(np.uint64))
+            ):
+                return seen_result.copy()
     lat, lon, alt = _pymap3d().enu2geodetic(p[:, 0], p[:, 1], p[:, 2], origin.lat_deg, origin.lon_deg, origin.alt_m)
-    return np.stack([np.asarray(lat, float), np.asarray(lon, float), np.asarray(alt, float)], axis=1).reshape(-1, 3)
+    out = np.stack([np.asarray(lat, float), np.asarray(lon, float), np.asarray(alt, float)], axis=1).reshape(-1, 3)
+    with _RECENT_LOCK:
+        _RECENT.insert(0, (origin, p.view(np.uint64).copy(), out.copy()))  # bits: -0.0 is not 0.0 here
+        del _RECENT[_RECENT_SIZE:]
+    return out
 
 
 def geodetic_to_enu(geodetic: np.ndarray, origin: GeodeticOrigin) -> np.ndarray:

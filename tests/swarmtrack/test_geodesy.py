@@ -98,3 +98,25 @@ def test_bad_origin_is_one_line_naming_the_field(text, needle):
     with pytest.raises(InputError) as info:
         geodesy.parse_origin(text)
     assert needle in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_repeated_conversion_is_the_same_and_a_changed_one_is_fresh():
+    # enu_to_geodetic remembers its last conversions: a repeat returns an equal copy, any
+    # changed point (a sign of zero included) or origin is converted anew
+    import pymap3d  # type: ignore[import-untyped]
+
+    origin = geodesy.GeodeticOrigin(47.3, 8.5, 400.0)
+    points = np.array([[10.0, -20.0, 5.0], [0.0, 300.0, 40.0]])
+    first = geodesy.enu_to_geodetic(points, origin)
+    first[0, 0] = 0.0  # the caller's copy: the remembered result does not change
+    again = geodesy.enu_to_geodetic(points.copy(), origin)
+    fresh = pymap3d.enu2geodetic(points[:, 0], points[:, 1], points[:, 2], 47.3, 8.5, 400.0)
+    np.testing.assert_array_equal(again, np.stack(fresh, axis=1))
+    moved = points.copy()
+    moved[1, 0] = -0.0
+    np.testing.assert_array_equal(geodesy.enu_to_geodetic(moved, origin)[0], again[0])
+    other = geodesy.enu_to_geodetic(points, geodesy.GeodeticOrigin(47.3, 8.6, 400.0))
+    assert other[0, 1] != again[0, 1]
+    nudged = points.copy()
+    nudged[0, 0] += 1.0
+    assert geodesy.enu_to_geodetic(nudged, origin)[0, 1] != again[0, 1]
