@@ -13,6 +13,8 @@ All inputs are ideal (undistorted) pixels and ``(V, 3, 4)`` projection matrices
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from geometry.errors import InputError
@@ -25,6 +27,8 @@ _EYE3 = np.eye(3)
 # on would cost a full iteration per frame for nothing the tracker can use.
 _STEP_TOL = 1e-5
 _MIN_REL_DET = 1e-14  # information matrices this close to singular give NaN covariance
+_NO_JACOBIAN = np.zeros((0, 0, 2, 3))  # what _reprojection returns where the Jacobian is not wanted
+_NO_JACOBIAN.setflags(write=False)
 
 
 def _check(projections: np.ndarray, points: np.ndarray, last: int, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -82,13 +86,16 @@ def _solve3(H: np.ndarray, g: np.ndarray) -> np.ndarray:
             return (adj @ g[:, :, None])[:, :, 0] / det[:, None]
 
 
-def _reprojection(P: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pixels (N, V, 2), their Jacobian (N, V, 2, 3) w.r.t. X, and depth (N, V)."""
+def _reprojection(P: np.ndarray, X: np.ndarray, *, jacobian: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixels (N, V, 2), their Jacobian (N, V, 2, 3) w.r.t. X (an empty array with
+    ``jacobian=False``), and depth (N, V)."""
     V = P.shape[0]
     M = P[:, :, :3]  # (V, 3, 3)
     p = (X @ M.reshape(3 * V, 3).T + P[:, :, 3].reshape(-1)).reshape(-1, V, 3)
     w = p[..., 2:3]
     uv = p[..., :2] / w
+    if not jacobian:
+        return uv, _NO_JACOBIAN, w[..., 0]
     # d(p_i / w)/dX = (M_i - (p_i / w) M_3) / w
     J = (M[:, :2, :] - uv[..., None] * M[:, 2:3, :]) / w[..., None]
     return uv, J, w[..., 0]
@@ -111,12 +118,15 @@ def _dlt(P: np.ndarray, x: np.ndarray, W: np.ndarray) -> np.ndarray:
     return _solve3(A3t @ A[:, :, :3], -(A3t @ A[:, :, 3:4])[:, :, 0])
 
 
-def _evaluate(P: np.ndarray, x: np.ndarray, W: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Residuals (N, 2V), Jacobian (N, 2V, 3) (both zero at invalid views) and cost (N,)."""
-    uv, J, w = _reprojection(P, X)
+def _evaluate(
+    P: np.ndarray, x: np.ndarray, W: np.ndarray, X: np.ndarray, *, jacobian: bool = True
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Residuals (N, 2V), Jacobian (N, 2V, 3) (both zero at invalid views) and cost (N,);
+    ``jacobian=False``: the residuals' Jacobian is not needed (returned as an empty array)."""
+    uv, J, w = _reprojection(P, X, jacobian=jacobian)
     N = X.shape[0]
     r = np.where(W[..., None], uv - x, 0.0).reshape(N, -1)
-    J = np.where(W[..., None, None], J, 0.0).reshape(N, -1, 3)
+    J = np.where(W[..., None, None], J, 0.0).reshape(N, -1, 3) if jacobian else J
     cost = np.einsum("ij,ij->i", r, r)
     # A point behind (or in the plane of) a camera that saw it is never an improvement;
     # a NaN cost needs nothing: NaN < c is False, so such a step is rejected anyway.
@@ -133,21 +143,32 @@ def _refine(P: np.ndarray, x: np.ndarray, W: np.ndarray, X: np.ndarray, iters: i
     """
     r, J, cost = _evaluate(P, x, W, X)
     lam = np.full(X.shape[0], 1e-9)
-    for _ in range(iters):
+    for it in range(iters):
         Jt = np.swapaxes(J, 1, 2)
         JtJ = Jt @ J
         scale = JtJ.trace(axis1=1, axis2=2) * (1.0 / 3.0)
         delta = _solve3(JtJ + (lam * scale)[:, None, None] * _EYE3, -(Jt @ r[:, :, None])[:, :, 0])
         X_new = X + delta
-        r_new, J_new, cost_new = _evaluate(P, x, W, X_new)
+        last = it == iters - 1
+        if last:  # the final step: only the points are needed
+            r_new, J_new, cost_new = _evaluate(P, x, W, X_new, jacobian=False)
+        else:
+            r_new, J_new, cost_new = _evaluate(P, x, W, X_new)
         better = cost_new < cost
-        X = np.where(better[:, None], X_new, X)
-        r = np.where(better[:, None], r_new, r)
-        J = np.where(better[:, None, None], J_new, J)
-        cost = np.where(better, cost_new, cost)
-        lam = np.where(better, lam * 0.1, np.minimum(lam * 10.0, _MAX_DAMPING))
+        if better.all():  # the usual step: every row improves (the selections below would keep all)
+            X, r, J, cost, lam = X_new, r_new, J_new, cost_new, lam * 0.1
+        else:
+            X = np.where(better[:, None], X_new, X)
+            if last:
+                break
+            r = np.where(better[:, None], r_new, r)
+            J = np.where(better[:, None, None], J_new, J)
+            cost = np.where(better, cost_new, cost)
+            lam = np.where(better, lam * 0.1, np.minimum(lam * 10.0, _MAX_DAMPING))
         # Converged when every proposed step (accepted or not) is negligible.
-        if np.max(np.abs(delta), initial=0.0, where=np.isfinite(delta)) <= _STEP_TOL * (1.0 + np.max(np.abs(X))):
+        if last or np.max(np.abs(delta), initial=0.0, where=np.isfinite(delta)) <= _STEP_TOL * (
+            1.0 + np.max(np.abs(X))
+        ):
             break
     return X
 
@@ -180,15 +201,19 @@ def triangulate(
     N, V = x.shape[:2]
     finite = np.all(np.isfinite(x), axis=-1)
     W = _valid_mask(valid, (N, V), finite)
-    out = np.full((N, 3), np.nan)
     ok = W.sum(axis=1) >= 2
-    if not np.any(ok):
-        return out
-    if not np.all(ok):
+    if not ok.any():
+        return np.full((N, 3), np.nan)
+    every = bool(ok.all())
+    if not every:
         x, W = x[ok], W[ok]
     x = np.where(W[..., None], x, 0.0)  # NaN * 0 is NaN: replace, do not multiply
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        out[ok] = _triangulate_rows(P, x, W, refine_iters)
+        X = _triangulate_rows(P, x, W, refine_iters)
+    if every:  # the usual call: every row has two views
+        return np.ascontiguousarray(X)
+    out = np.full((N, 3), np.nan)
+    out[ok] = X
     return out
 
 
@@ -233,22 +258,38 @@ def triangulation_covariance(
     """
     P, X = _check(projections, points, 3, "points")
     N, V = X.shape[0], P.shape[0]
-    W = _valid_mask(valid, (N, V), np.ones((N, V), dtype=bool))
-    sigma = np.broadcast_to(np.asarray(pixel_sigma_px, dtype=np.float64), (N, V))
-    if np.any(~np.isfinite(sigma) | (sigma <= 0)):
-        raise InputError(f"pixel_sigma_px must be positive and finite, got {pixel_sigma_px!r}")
-    out = np.full((N, 3, 3), np.nan)
+    W = None if valid is None else _valid_mask(valid, (N, V), np.ones((N, V), dtype=bool))
+    if np.ndim(pixel_sigma_px) == 0:  # one sigma for every view (the usual call): no (N, V) broadcast
+        sigma = float(pixel_sigma_px)
+        if not (math.isfinite(sigma) and sigma > 0):
+            raise InputError(f"pixel_sigma_px must be positive and finite, got {pixel_sigma_px!r}")
+        scale: float | np.ndarray = sigma
+    else:
+        sigmas = np.broadcast_to(np.asarray(pixel_sigma_px, dtype=np.float64), (N, V))
+        if np.any(~np.isfinite(sigmas) | (sigmas <= 0)):
+            raise InputError(f"pixel_sigma_px must be positive and finite, got {pixel_sigma_px!r}")
+        scale = sigmas[..., None, None]
     if N == 0:
-        return out
-    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.full((N, 3, 3), np.nan)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         _, J, _ = _reprojection(P, X)
-    Jw = np.where(W[..., None, None], J / sigma[..., None, None], 0.0).reshape(N, 2 * V, 3)
-    info = np.swapaxes(Jw, 1, 2) @ Jw  # J^T Sigma^-1 J
-    with np.errstate(invalid="ignore", over="ignore"):
+        Jw = J / scale
+        if W is not None:
+            Jw = np.where(W[..., None, None], Jw, 0.0)
+        Jw = Jw.reshape(N, 2 * V, 3)
+        info = np.swapaxes(Jw, 1, 2) @ Jw  # J^T Sigma^-1 J
         adj, det = _adjugate3(info)
-    # det relative to the product of the diagonal: a scale-free singularity test
-    diag = info[:, 0, 0] * info[:, 1, 1] * info[:, 2, 2]
-    ok = (W.sum(axis=1) >= 2) & np.isfinite(det) & (det > _MIN_REL_DET * diag) & (diag > 0)
+        # det relative to the product of the diagonal: a scale-free singularity test
+        diag = info[:, 0, 0] * info[:, 1, 1] * info[:, 2, 2]
+        ok = np.isfinite(det) & (det > _MIN_REL_DET * diag) & (diag > 0)
+    if W is not None:
+        ok &= W.sum(axis=1) >= 2
+    elif V < 2:
+        ok[:] = False
+    if ok.all():  # the usual call: every information matrix invertible
+        cov = adj / det[:, None, None]
+        return 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    out = np.full((N, 3, 3), np.nan)
     cov = adj[ok] / det[ok, None, None]
     out[ok] = 0.5 * (cov + np.swapaxes(cov, 1, 2))
     return out
