@@ -111,6 +111,7 @@ class Lifecycle(Role):
                     "not confirmed in time" if since[i] <= cfg.tentative_max_coast_secs else "lost before confirmation"
                 )
                 events.append(TrackEvent(t, frame, int(tr.ids[i]), "deleted", why))
+        seen_before = tr.view_seen_s  # each camera's last update before this frame's
         tr = tr.with_(
             status=status,
             hits=hits,
@@ -128,7 +129,8 @@ class Lifecycle(Role):
         self._st.tracks = tr if all_true(alive) else tr.select(alive)
         new_confirmed = confirm[alive]
         if any_true(new_confirmed):
-            events += self._confirm(new_confirmed.nonzero()[0], t, frame)
+            before = seen_before if all_true(alive) else seen_before[alive]
+            events += self._confirm(new_confirmed.nonzero()[0], t, frame, before)
         self._expire_dormant(t, frame, events)
         return events
 
@@ -218,8 +220,9 @@ class Lifecycle(Role):
             alive = set(self._st.dormant.ids.tolist())
             self._st.heir_of = {k: v for k, v in self._st.heir_of.items() if v in alive}
 
-    def _confirm(self, rows: np.ndarray, t: float, frame: int) -> list[TrackEvent]:
-        """Confirm tentative tracks; hand a retired track's ID to one that continues it."""
+    def _confirm(self, rows: np.ndarray, t: float, frame: int, seen_before: np.ndarray) -> list[TrackEvent]:
+        """Confirm tentative tracks; hand a retired track's ID to one that continues it
+        (``seen_before``: (N, V) each camera's last update of each track before this frame)."""
         events = []
         reacquired = self._reacquirer.reclaim_heirs(rows)
         rest = np.array([r for r in rows if int(r) not in reacquired], dtype=np.int64)
@@ -229,7 +232,7 @@ class Lifecycle(Role):
         )
         reacquired.update(taken_over)
         taken_one, one_view_rows = self._reacquirer.take_over_one_view(
-            np.array([r for r in rows if int(r) not in reacquired], dtype=np.int64), coasting_rows
+            np.array([r for r in rows if int(r) not in reacquired], dtype=np.int64), coasting_rows, seen_before
         )
         reacquired.update(taken_one)
         coasting_rows = np.concatenate([coasting_rows, one_view_rows]).astype(np.int64)
