@@ -53,7 +53,9 @@ class TrackerConfig:
     ----------
     pixel_noise : ``"auto"`` (default): each camera's detection noise is estimated online from
         the innovations of the tracks (``tracker.pixel_noise``), ``pixel_sigma_px`` its prior;
-        ``"fixed"``: ``pixel_sigma_px`` is taken as the truth for every camera.
+        ``"fixed"``: ``pixel_sigma_px`` is taken as the truth for every camera. With ``"auto"``
+        the box-size noise of the stereo size cue is estimated too (``tracker.box_size_noise``),
+        ``size_ratio_sigma`` its prior; with ``"fixed"`` that is taken as the truth.
     pixel_sigma_px : std of a detection centre per image axis (px): the prior / starting value
         of the estimate with ``pixel_noise="auto"`` (None: 2 px, a deliberately high start,
         since an estimate below the truth truncates innovations at the gates), the value
@@ -78,7 +80,7 @@ class TrackerConfig:
     epipolar_gate_sigmas : leftover stereo pairs must lie within this many pixel sigmas
         of each other's epipolar line.
     size_ratio_sigma : relative std of detection box sizes, for the stereo size cue
-        (0 turns the cue off).
+        (0 turns the cue off); with ``pixel_noise="auto"`` the prior of its online estimate.
     min_drone_size_m, max_drone_size_m : size range of the objects tracked (m); a new
         stereo pair whose boxes imply an object far outside it (beyond the box-noise
         allowance) is a wrong pairing and starts no track. The default fits small UAS.

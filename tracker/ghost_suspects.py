@@ -159,12 +159,14 @@ class GhostSuspects(Role):
                 za, zb = projections[a][3][rows], projections[b][3][rows]
                 # q = num / den = (size_a z_a / (size_b z_b))² = exp(2 m): a χ² m² / var above
                 # 2 × drift needs |m| > 2 σ sqrt(drift) (var >= 2 σ²); most frames no pair comes near
+                # (and f_a / f_b, the cameras' focal lengths, on the right of q = 1)
                 num, den = (box_a[:, 0] * box_a[:, 1]) * (za * za), (box_b[:, 0] * box_b[:, 1]) * (zb * zb)
-                lim = self._size_q_limit
+                den = den * self._matcher.box_focal_ratio2(a, b)
+                lim = self._size_q_limit ** (self._matcher.size_sigma / self.config.size_ratio_sigma)
                 if not (has_young or pending) and not any_true((num > den * lim) | (num * lim < den)):
                     return out, None  # the usual frame: every pair's boxes agree with its range, no score to keep
                 cost = self._matcher.size_cost_of_depths(
-                    np.sqrt(box_a[:, 0] * box_a[:, 1]), np.sqrt(box_b[:, 0] * box_b[:, 1]), za, zb
+                    a, b, np.sqrt(box_a[:, 0] * box_a[:, 1]), np.sqrt(box_b[:, 0] * box_b[:, 1]), za, zb
                 )
                 size_llr = np.where(confirmed[rows], 0.5 * cost, 0.0)
         new = np.maximum(score - SWAP_DRIFT, 0.0)

@@ -32,6 +32,7 @@ import numpy as np
 from geometry.errors import InputError
 from geometry.rig import Rig
 from geometry.triangulation import triangulate
+from tracker.box_size_noise import BoxSizeNoise
 from tracker.camera_noise import CameraNoise
 from tracker.config import TrackerConfig
 from tracker.context import TrackerContext
@@ -67,6 +68,7 @@ class MultiDroneTracker:
             tracks=TrackTable.empty(cfg.n_models, V), dormant=TrackTable.empty(cfg.n_models, V)
         )
         self._camera_noise = CameraNoise(ctx, st)
+        self._box_noise = BoxSizeNoise(ctx, st)
         self._predictor = Predictor(ctx, st)
         self._associator = Associator(ctx, st, self._camera_noise)
         self._updater = Updater(ctx, st, self._camera_noise)
@@ -111,6 +113,7 @@ class MultiDroneTracker:
         nis, nis_dof, masks = self._updater.update(merge.update_dets, views, projections)
         self._manoeuvre.after_update(prior, nis, nis_dof, masks)
         self._camera_noise.refresh(t)
+        self._box_noise.observe(t, merge.update_dets, views, projections)
         masks = self._split_views.apply(merge, masks, frame.frame, t, events)
         restarted_ids = st.tracks.ids[np.asarray(merge.rows, np.int64)] if merge.rows else None
         ids_assigned = st.tracks.ids.copy()

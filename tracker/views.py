@@ -10,6 +10,7 @@ camera whose leftover detection reprojects close to the point.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import combinations
@@ -55,6 +56,11 @@ class LeftoverMatcher:
             (a, b, fundamental_matrix(cameras[a], cameras[b])) for a, b in combinations(range(len(cameras)), 2)
         ]
         self._size_sigma = size_ratio_sigma
+        # the plausibility test's box-noise allowance: fixed, not the online estimate (below)
+        self._size_prior_sigma = float(size_ratio_sigma)
+        self._size_quant_px2 = 1.0  # variance of a box side's absolute error (px²): a pixel
+        # each camera's focal length for box sides sqrt(w h), px: sqrt(fx fy)
+        self._box_focal_px = np.array([math.sqrt(float(c.K[0, 0] * c.K[1, 1])) for c in cameras])
         self._size_range_m = (float(size_range_m[0]), float(size_range_m[1]))
         self._epi_gate_sigmas = gate_sigmas
         self.epipolar_gate2 = gate_sigmas**2  # gate on (distance / epipolar_sigma_px)²
@@ -67,6 +73,17 @@ class LeftoverMatcher:
         # (a, b) -> (pixels a, pixels b, their epipolar distances): ``may_match`` and ``match``
         # of one frame's leftovers compute the same matrices; kept until ``match`` ends
         self._epi_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def set_size_sigma(self, size_ratio_sigma: float, quantisation_px2: float = 1.0) -> None:
+        """Use ``size_ratio_sigma`` (relative std of box sizes) and ``quantisation_px2`` (the
+        variance of a box side's absolute error, px²) for the size cue from now on."""
+        self._size_sigma = float(size_ratio_sigma)
+        self._size_quant_px2 = float(quantisation_px2)
+
+    @property
+    def size_sigma(self) -> float:
+        """The relative std of box sizes the size cue uses now."""
+        return self._size_sigma
 
     def set_pixel_sigma(self, pixel_sigma_px: float) -> None:
         """Use ``pixel_sigma_px`` (px per axis, the largest of the cameras' when they differ) for the
@@ -354,35 +371,54 @@ class LeftoverMatcher:
             if not known.any():
                 continue
             implied = size * (X @ cam.R[2] + cam.t[2]) / cam.focal_px  # m
-            slack = (1.0 + 2.0 * self._size_sigma) * (1.0 + 1.0 / np.maximum(size, 1.0))  # noise + 1 px
+            slack = (1.0 + 2.0 * self._size_prior_sigma) * (1.0 + 1.0 / np.maximum(size, 1.0))  # noise + 1 px
             out &= ~known | ((implied >= lo / slack) & (implied <= hi * slack))
         return out
 
     def _size_cost(self, X: np.ndarray, a: int, b: int, size_a: np.ndarray, size_b: np.ndarray) -> np.ndarray:
-        """Squared normalised mismatch of ``ln(size_a/size_b)`` against ``ln(depth_b/depth_a)``.
+        """Squared normalised mismatch of ``ln(size_a/size_b)`` against ``ln(depth_b f_a / (depth_a f_b))``.
 
         Box sizes carry relative noise ``size_ratio_sigma`` plus about one pixel of
         quantisation; boxes of unknown size (0) cost nothing.
         """
         za = X @ self._cameras[a].R[2] + self._cameras[a].t[2]
         zb = X @ self._cameras[b].R[2] + self._cameras[b].t[2]
-        return self.size_cost_of_depths(size_a, size_b, za, zb)
+        return self.size_cost_of_depths(a, b, size_a, size_b, za, zb)
 
-    def size_cost_of_depths(self, size_a: np.ndarray, size_b: np.ndarray, za: np.ndarray, zb: np.ndarray) -> np.ndarray:
-        """(K,) the size cue's cost of boxes ``size_a``, ``size_b`` (px) of objects at depths
-        ``za``, ``zb`` (m) in the two views; boxes of unknown size (0) cost nothing."""
+    def size_cost_of_depths(
+        self, a: int, b: int, size_a: np.ndarray, size_b: np.ndarray, za: np.ndarray, zb: np.ndarray
+    ) -> np.ndarray:
+        """(K,) the size cue's cost of boxes ``size_a``, ``size_b`` (px) seen in views a, b of
+        objects at depths ``za``, ``zb`` (m); boxes of unknown size (0) cost nothing."""
         known = (size_a > 0) & (size_b > 0)
         if np.count_nonzero(known) == known.size:  # the usual case: no gathers
-            return self._size_mismatch2(size_a, size_b, za, zb)
+            return self._size_mismatch2(a, b, size_a, size_b, za, zb)
         out = np.zeros(size_a.shape[0])
         if known.any():
-            out[known] = self._size_mismatch2(size_a[known], size_b[known], za[known], zb[known])
+            out[known] = self._size_mismatch2(a, b, size_a[known], size_b[known], za[known], zb[known])
         return out
 
-    def _size_mismatch2(self, sa: np.ndarray, sb: np.ndarray, za: np.ndarray, zb: np.ndarray) -> np.ndarray:
-        """``(ln(sa/sb) - ln(zb/za))² / var`` for known sizes (px) and depths (m)."""
-        mismatch = np.log((sa * za) / (sb * zb))
-        var = (2 * self._size_sigma**2) + 1.0 / (sa * sa) + 1.0 / (sb * sb)
+    def size_log_ratio(
+        self, a: int, b: int, sa: np.ndarray, sb: np.ndarray, za: np.ndarray, zb: np.ndarray
+    ) -> np.ndarray:
+        """(K,) the size cue's residual ``ln(sa za f_b / (sb zb f_a))`` of known box sides
+        ``sa``, ``sb`` (px) at depths ``za``, ``zb`` (m) in views a, b: 0 for one drone with
+        exact boxes (a box side is ``f s / z``, f the camera's ``sqrt(fx fy)``, px)."""
+        ratio = (sa * za) / (sb * zb)
+        fa, fb = self._box_focal_px[a], self._box_focal_px[b]
+        return np.log(ratio if fa == fb else ratio * (fb / fa))
+
+    def box_focal_ratio2(self, a: int, b: int) -> float:
+        """``(f_a / f_b)²`` of views a, b (their ``sqrt(fx fy)``): one drone's box areas and
+        depths satisfy ``w_a h_a z_a² = (f_a / f_b)² w_b h_b z_b²``."""
+        return float((self._box_focal_px[a] / self._box_focal_px[b]) ** 2)
+
+    def _size_mismatch2(
+        self, a: int, b: int, sa: np.ndarray, sb: np.ndarray, za: np.ndarray, zb: np.ndarray
+    ) -> np.ndarray:
+        """The squared residual :meth:`size_log_ratio` over its variance, for known sizes (px)."""
+        mismatch = self.size_log_ratio(a, b, sa, sb, za, zb)
+        var = (2 * self._size_sigma**2) + self._size_quant_px2 * (1.0 / (sa * sa) + 1.0 / (sb * sb))
         return mismatch * mismatch / var
 
     def _admissible(self, X: np.ndarray, views: Sequence[int]) -> np.ndarray:
