@@ -379,7 +379,8 @@ class LeftoverMatcher:
         """Squared normalised mismatch of ``ln(size_a/size_b)`` against ``ln(depth_b f_a / (depth_a f_b))``.
 
         Box sizes carry relative noise ``size_ratio_sigma`` plus about one pixel of
-        quantisation; boxes of unknown size (0) cost nothing.
+        quantisation (or what :meth:`set_size_sigma` set, the online estimate); boxes of
+        unknown size (0) cost nothing.
         """
         za = X @ self._cameras[a].R[2] + self._cameras[a].t[2]
         zb = X @ self._cameras[b].R[2] + self._cameras[b].t[2]
