@@ -4,8 +4,10 @@ For every frame the clock starts before ``MultiDroneTracker.step`` and stops whe
 write/send returns (JSON line to /dev/null, UDP datagrams to a local reader, SAPIENT reports
 to /dev/null, a SAPIENT session with a loopback fusion node that acknowledged the Registration,
 ASTERIX CAT062 datablocks to a local reader and to /dev/null). The message is built once per
-frame and shared by the sinks, as in a run, so each sink's latency is step + build + its own
-encoding and write. "all outputs at once" is the whole frame: step, build, every sink one after
+frame and shared by the sinks, as in a run, and so are the SAPIENT reports and the CAT062
+records (encoded once per frame per format, ``outputs.SapientReports`` / ``Cat062Tracks``): each
+sink's latency is step + build + its own encoding and write, where the first sink of a format
+pays that format's encoding and the second only its framing and write. "all outputs at once" is the whole frame: step, build, every sink one after
 the other and the tracks.csv row writer (with the geodetic columns), all enabled together, as
 ``swarmtrack track`` runs them with every output on; the messages carry lat/lon/alt (an
 origin is set). Figures are printed, with the targets (median and 99th percentile ≤ 5 ms at 50
@@ -49,7 +51,13 @@ from benchmarks.figures_provenance import provenance  # noqa: E402
 from scenarios.catalog import build_scenario  # noqa: E402
 from swarmtrack.cuas import threat  # noqa: E402
 from swarmtrack.cuas.asterix import Cat062Encoder, DataSource  # noqa: E402
-from swarmtrack.cuas.outputs import AsterixSink, SapientSink, SapientTcpSink  # noqa: E402
+from swarmtrack.cuas.outputs import (  # noqa: E402
+    AsterixSink,
+    Cat062Tracks,
+    SapientReports,
+    SapientSink,
+    SapientTcpSink,
+)
 from swarmtrack.cuas.sapient import (  # noqa: E402
     GeodeticOrigin,
     SapientEncoder,
@@ -134,24 +142,34 @@ def run(name: str, duration_s: float | None, *, with_assets: bool, gc_freeze: bo
     node = _FusionNode()
     node.start()
 
-    def sapient_encoder() -> SapientEncoder:
-        return SapientEncoder(origin=ORIGIN, accel_std_mps2=config.accel_std_mps2, rng=np.random.default_rng(1))
-
-    def cat062() -> Cat062Encoder:
-        return Cat062Encoder(origin=ORIGIN, source=DataSource(1, 2))
-
+    # one encoder per format shared by its sinks, as open_stream_sinks opens them: a frame is
+    # encoded once per format, each sink adds its own alerts, framing and transport
+    sapient = SapientReports(
+        SapientEncoder(origin=ORIGIN, accel_std_mps2=config.accel_std_mps2, rng=np.random.default_rng(1))
+    )
+    cat062 = Cat062Tracks(Cat062Encoder(origin=ORIGIN, source=DataSource(1, 2)))
     tcp = SapientTcpSink(
-        f"sapient-tcp:127.0.0.1:{node.port}", builder, sapient_encoder(), "127.0.0.1", node.port, listen=False
+        f"sapient-tcp:127.0.0.1:{node.port}",
+        builder,
+        sapient.encoder,
+        "127.0.0.1",
+        node.port,
+        listen=False,
+        reports=sapient,
     )
     sinks = {
         "jsonl": JsonlSink("jsonl:/dev/null", builder, os.devnull),
         "udp": UdpSink(f"udp:127.0.0.1:{port}", builder, "127.0.0.1", port),
-        "sapient": SapientSink("sapient:/dev/null", builder, os.devnull, sapient_encoder()),
+        "sapient": SapientSink("sapient:/dev/null", builder, os.devnull, sapient.encoder, reports=sapient),
         "sapient-tcp": tcp,
         "asterix-udp": AsterixSink(
-            "asterix:udp", builder, cat062(), udp=DatagramLink("asterix:udp", "127.0.0.1", port_ast)
+            "asterix:udp",
+            builder,
+            cat062.encoder,
+            udp=DatagramLink("asterix:udp", "127.0.0.1", port_ast),
+            tracks=cat062,
         ),
-        "asterix-file": AsterixSink("asterix:/dev/null", builder, cat062(), path=os.devnull),
+        "asterix-file": AsterixSink("asterix:/dev/null", builder, cat062.encoder, path=os.devnull, tracks=cat062),
     }
     writer = TracksWriter(os.devnull, origin=ORIGIN)
     deadline = time.monotonic() + 10.0

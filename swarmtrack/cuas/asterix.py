@@ -332,11 +332,16 @@ class Cat062Encoder:
         coasting: np.ndarray,
         last: np.ndarray | None = None,
         geodetic: np.ndarray | None = None,
+        seen: set[int] | None = None,
+        first: np.ndarray | None = None,
     ) -> Cat062Columns:
-        """Record values of K tracks at frame time ``time_s``; ``first`` from the tracks seen before."""
+        """Record values of K tracks at frame time ``time_s``; ``first`` (TSB) from the tracks in
+        ``seen`` (a consumer's tracks sent before, updated; default this encoder's ``seen``), unless given."""
         ids = np.asarray(track_ids, np.int64).tolist()
-        first = np.array([i not in self.seen for i in ids], bool)
-        self.seen.update(ids)
+        if first is None:
+            sent = self.seen if seen is None else seen
+            first = np.array([i not in sent for i in ids], bool)
+            sent.update(ids)
         return columns_from_tracks(
             time_of_day_s=self.time_of_day_s(time_s),
             track_ids=np.asarray(track_ids, np.int64),
@@ -356,9 +361,22 @@ class Cat062Encoder:
 
     def encode_records(self, c: Cat062Columns) -> list[bytes]:
         """The K records, byte for byte ``reference_records``'s."""
+        return self.record_bytes(self.pack(c)) if len(c) else []
+
+    def record_bytes(self, packed: np.ndarray) -> list[bytes]:
+        """The records of ``pack``'s array, one ``bytes`` each."""
+        return cast(list[bytes], packed.view(np.dtype((np.void, self._dtype.itemsize))).tolist())
+
+    @staticmethod
+    def set_first(packed: np.ndarray, first: np.ndarray) -> np.ndarray:
+        """A copy of ``pack``'s records (TSB clear) with I062/080's TSB set where ``first`` (K,) holds."""
+        out = packed.copy()
+        out["status"][:, 1] |= np.asarray(first, np.uint8) << 5
+        return out
+
+    def pack(self, c: Cat062Columns) -> np.ndarray:
+        """The K records as one structured array (``record_bytes`` gives their bytes)."""
         k = len(c)
-        if k == 0:
-            return []
         r = np.zeros(k, self._dtype)
         r["fspec"] = self._fspec
         r["sac"], r["sic"], r["service"] = self.source.sac, self.source.sic, self.source.service_id
@@ -386,7 +404,7 @@ class Cat062Encoder:
             ("sclimb", "sigma_climb_ftpm"),
         ):
             r[name] = self._ints(column, getattr(c, column))
-        return cast(list[bytes], r.view(np.dtype((np.void, self._dtype.itemsize))).tolist())
+        return r
 
 
 def datablocks(records: list[bytes], *, max_bytes: int = 65_535) -> list[bytes]:

@@ -31,14 +31,39 @@ from tracker.types import FrameDetections, FrameResult, TrackStatus
 _COASTING = int(TrackStatus.COASTING)
 
 
+class SapientReports:
+    """A stream frame's framed SAPIENT DetectionReports (the tracks', then lost/deleted ones),
+    encoded once per frame for every SAPIENT sink of a run.
+
+    The sinks of a run are one sensor node: they share one ``sapient.SapientEncoder`` (node id,
+    object ids, report ids, epoch), so a frame's reports are the same bytes in each; each sink
+    adds its own Alerts (``ZoneAlerts``, which follow what that sink has sent) and transport.
+    """
+
+    def __init__(self, encoder) -> None:
+        self.encoder = encoder
+        self._last: tuple[StreamFrame, bytes] | None = None
+
+    def frame_bytes(self, frame: StreamFrame) -> bytes:
+        """The reports of ``frame`` (encoded at the first call for that frame object)."""
+        if self._last is not None and self._last[0] is frame:
+            return self._last[1]
+        data = _report_bytes(self.encoder, frame)
+        self._last = (frame, data)
+        return data
+
+
 class SapientSink(StreamSink):
     """``sapient:PATH`` (or ``sapient:-``): length-prefixed SAPIENT messages: DetectionReports, one per
     reported track per frame, a lost/deleted report when a track ends, and zone Alerts (see
-    ``swarmtrack.cuas.sapient``; a file has no fusion node, so no Registration)."""
+    ``swarmtrack.cuas.sapient``; a file has no fusion node, so no Registration).
 
-    def __init__(self, spec: str, builder: MessageBuilder, target: str, encoder) -> None:
+    ``reports``: the run's shared ``SapientReports`` (of ``encoder``); a private one when omitted."""
+
+    def __init__(self, spec: str, builder: MessageBuilder, target: str, encoder, *, reports=None) -> None:
         super().__init__(spec, builder)
         self.encoder = encoder
+        self.reports = reports if reports is not None else SapientReports(encoder)
         self.alerts: Any = None  # a sapient.ZoneAlerts from the first frame
         self.out = ByteOutput(spec, target)
 
@@ -47,7 +72,7 @@ class SapientSink(StreamSink):
             from swarmtrack.cuas.sapient import ZoneAlerts
 
             self.alerts = ZoneAlerts(self.encoder)
-        self.out.write(sapient_frame_bytes(self.encoder, frame, self.alerts))
+        self.out.write(_with_alerts(self.reports.frame_bytes(frame), frame, self.alerts))
 
     def _close(self) -> None:
         self.out.close()
@@ -59,14 +84,25 @@ class SapientSink(StreamSink):
 def sapient_frame_bytes(encoder, frame: StreamFrame, alerts=None) -> bytes:
     """A frame's framed SAPIENT messages: the tracks' DetectionReports, reports with state
     lost/deleted for the tracks that ended, and (given ``alerts``, a ``sapient.ZoneAlerts``) Alerts."""
+    return _with_alerts(_report_bytes(encoder, frame), frame, alerts)
+
+
+def _report_bytes(encoder, frame: StreamFrame) -> bytes:
     from swarmtrack.cuas.sapient import frame_bytes
 
     score = frame.assessment.score if frame.assessment is not None else None
     geo = frame.geodetic if frame.origin == encoder.origin else None  # computed once per frame
     data = encoder.encode_framed(frame.result, frame.rows, quality=frame.quality, threat_score=score, geodetic=geo)
-    extra = encoder.encode_ended(frame.ended, frame.time_s)
-    if alerts is not None:
-        extra += alerts.messages(frame.alerts, frame.result, frame.rows)
+    ended = encoder.encode_ended(frame.ended, frame.time_s)
+    return data + b"".join(map(frame_bytes, ended)) if ended else data
+
+
+def _with_alerts(data: bytes, frame: StreamFrame, alerts) -> bytes:
+    if alerts is None:
+        return data
+    from swarmtrack.cuas.sapient import frame_bytes
+
+    extra = alerts.messages(frame.alerts, frame.result, frame.rows)
     return data + b"".join(map(frame_bytes, extra)) if extra else data
 
 
@@ -75,12 +111,15 @@ class SapientTcpSink(StreamSink):
     (wait for one): a SAPIENT session (``sapient_session.SapientSession``): Registration, its
     Ack, then each frame's reports and alerts. The network never stops tracking or this sink."""
 
-    def __init__(self, spec: str, builder: MessageBuilder, encoder, host: str, port: int, *, listen: bool) -> None:
+    def __init__(
+        self, spec: str, builder: MessageBuilder, encoder, host: str, port: int, *, listen: bool, reports=None
+    ) -> None:
         from swarmtrack.cuas.sapient import ZoneAlerts
         from swarmtrack.cuas.sapient_session import SapientSession, registration_message
 
         super().__init__(spec, builder)
         self.encoder = encoder
+        self.reports = reports if reports is not None else SapientReports(encoder)
         self.alerts = ZoneAlerts(encoder)
         try:
             self.session = SapientSession(
@@ -93,11 +132,49 @@ class SapientTcpSink(StreamSink):
         if not self.session.accepted.is_set():  # nobody to send to: no encoding either
             self.session.frames_dropped += 1
             return
-        self.session.send(sapient_frame_bytes(self.encoder, self.builder.build(result), self.alerts))
+        frame = self.builder.build(result)
+        self.session.send(_with_alerts(self.reports.frame_bytes(frame), frame, self.alerts))
         self.frames_sent += 1
 
     def _close(self) -> None:
         self.session.close()
+
+
+class Cat062Tracks:
+    """A stream frame's CAT062 records of its reported tracks, packed once per frame for every
+    ASTERIX sink of a run (one ``asterix.Cat062Encoder``: data source, origin, epoch).
+
+    What differs per consumer is which tracks it has been sent before (I062/080 TSB marks a
+    track's first record): ``records`` sets TSB from the caller's ``seen`` on a copy."""
+
+    def __init__(self, encoder) -> None:
+        self.encoder = encoder
+        self._last: tuple[StreamFrame, np.ndarray, list[int]] | None = None
+
+    def records(self, frame: StreamFrame, seen: set[int]) -> list[bytes]:
+        """The records of ``frame``'s reported tracks for a consumer that was sent the tracks in
+        ``seen`` (updated with these)."""
+        if self._last is None or self._last[0] is not frame:
+            r, rows, enc = frame.result, frame.rows, self.encoder
+            ids = r.track_ids[rows]
+            packed = enc.pack(
+                enc.columns(
+                    r.time_s,
+                    ids,
+                    r.states[rows],
+                    r.covariances[rows],
+                    coasting=r.status[rows] == _COASTING,
+                    geodetic=frame.geodetic if frame.origin == enc.origin else None,
+                    first=np.zeros(ids.size, bool),
+                )
+            )
+            self._last = (frame, packed, ids.tolist())
+        _, packed, id_list = self._last
+        if not id_list:
+            return []
+        first = [i not in seen for i in id_list]
+        seen.update(id_list)
+        return self.encoder.record_bytes(self.encoder.set_first(packed, first) if any(first) else packed)
 
 
 class AsterixSink(StreamSink):
@@ -106,18 +183,23 @@ class AsterixSink(StreamSink):
 
     UDP: one datablock of at most 1400 bytes per datagram, the back-off of ``UdpSink`` when
     the consumer is away. A file: the datablocks back to back (the "raw" ASTERIX format),
-    flushed per frame."""
+    flushed per frame. ``tracks``: the run's shared ``Cat062Tracks`` (of ``encoder``); a
+    private one when omitted. The sink keeps which tracks it has sent (TSB) and ended (TSE)."""
 
-    def __init__(self, spec: str, builder: MessageBuilder, encoder, *, path: str | None = None, udp=None) -> None:
+    def __init__(
+        self, spec: str, builder: MessageBuilder, encoder, *, path: str | None = None, udp=None, tracks=None
+    ) -> None:
         from swarmtrack.cuas import asterix
 
         super().__init__(spec, builder)
         self.encoder = encoder
+        self.tracks = tracks if tracks is not None else Cat062Tracks(encoder)
         self._asterix = asterix
         self.out = ByteOutput(spec, path) if path is not None else None
         self.udp = udp
         self.max_bytes = asterix.UDP_MAX_BYTES if udp is not None else 65_535
         self._ended_ids: set[int] = set()
+        self._seen: set[int] = set()
 
     def log_frame(self, detections: FrameDetections | None, result: FrameResult) -> None:
         if not self.enabled:
@@ -131,16 +213,7 @@ class AsterixSink(StreamSink):
     def _blocks(self, frame: StreamFrame) -> list[bytes]:
         r, rows = frame.result, frame.rows
         enc = self.encoder
-        records = enc.encode_records(
-            enc.columns(
-                r.time_s,
-                r.track_ids[rows],
-                r.states[rows],
-                r.covariances[rows],
-                coasting=r.status[rows] == _COASTING,
-                geodetic=frame.geodetic if frame.origin == enc.origin else None,
-            )
-        )
+        records = self.tracks.records(frame, self._seen)
         if self._ended_ids:
             self._ended_ids.difference_update(r.track_ids[rows].tolist())
         ended = [e for e in frame.ended if e.track_id not in self._ended_ids]
@@ -155,6 +228,7 @@ class AsterixSink(StreamSink):
                     np.array([e.covariance for e in ended]),
                     coasting=np.ones(n, bool),
                     last=np.ones(n, bool),
+                    seen=self._seen,
                 )
             )
         return self._asterix.datablocks(records, max_bytes=self.max_bytes)
@@ -272,11 +346,23 @@ def open_stream_sinks(
         require_geodesy()
     builder = MessageBuilder(rig, config=config, assets=assets, origin=geo)
     sinks: list[StreamSink] = []
+    shared: dict[str, Any] = {}  # one encoder per format: every SAPIENT (ASTERIX) sink is the same node (source)
     try:
         for spec, (kind, target, port) in zip(specs, parsed):
             sinks.append(
                 _open_one(
-                    spec, kind, target, port, builder, geo, config, node_id, prediction_s, epoch_utc_ns, data_source
+                    spec,
+                    kind,
+                    target,
+                    port,
+                    builder,
+                    shared,
+                    geo,
+                    config,
+                    node_id,
+                    prediction_s,
+                    epoch_utc_ns,
+                    data_source,
                 )
             )
     except InputError:
@@ -287,28 +373,35 @@ def open_stream_sinks(
 
 
 def _open_one(
-    spec, kind, target, port, builder, geo, config, node_id, prediction_s, epoch_utc_ns, data_source
+    spec, kind, target, port, builder, shared, geo, config, node_id, prediction_s, epoch_utc_ns, data_source
 ) -> StreamSink:
     if kind == "jsonl":
         return JsonlSink(spec, builder, target)
     if kind == "udp":
         return UdpSink(spec, builder, target, port)
     if kind.startswith("asterix"):
-        from swarmtrack.cuas.asterix import Cat062Encoder
+        if "asterix" not in shared:
+            from swarmtrack.cuas.asterix import Cat062Encoder
 
-        cat062 = Cat062Encoder(origin=geo, source=data_source, epoch_utc_ns=epoch_utc_ns)
+            shared["asterix"] = Cat062Tracks(Cat062Encoder(origin=geo, source=data_source, epoch_utc_ns=epoch_utc_ns))
+        tracks = shared["asterix"]
         if kind == "asterix-udp":
-            return AsterixSink(spec, builder, cat062, udp=DatagramLink(spec, target, port))
-        return AsterixSink(spec, builder, cat062, path=target)
-    from swarmtrack.cuas.sapient import SapientEncoder
+            return AsterixSink(spec, builder, tracks.encoder, udp=DatagramLink(spec, target, port), tracks=tracks)
+        return AsterixSink(spec, builder, tracks.encoder, path=target, tracks=tracks)
+    if "sapient" not in shared:
+        from swarmtrack.cuas.sapient import SapientEncoder
 
-    encoder = SapientEncoder(
-        origin=geo,
-        node_id=node_id,
-        prediction_s=prediction_s,
-        accel_std_mps2=config.accel_std_mps2,
-        epoch_utc_ns=epoch_utc_ns,
-    )
+        encoder = SapientEncoder(
+            origin=geo,
+            node_id=node_id,
+            prediction_s=prediction_s,
+            accel_std_mps2=config.accel_std_mps2,
+            epoch_utc_ns=epoch_utc_ns,
+        )
+        shared["sapient"] = SapientReports(encoder)
+    reports = shared["sapient"]
     if kind == "sapient":
-        return SapientSink(spec, builder, target, encoder)
-    return SapientTcpSink(spec, builder, encoder, target, port, listen=kind == "sapient-tcp-listen")
+        return SapientSink(spec, builder, target, reports.encoder, reports=reports)
+    return SapientTcpSink(
+        spec, builder, reports.encoder, target, port, listen=kind == "sapient-tcp-listen", reports=reports
+    )
