@@ -227,8 +227,9 @@ class TracksWriter:
         if self._last_frame is not None and result.frame <= self._last_frame:
             raise ValueError(f"frames must increase: frame {result.frame} after {self._last_frame}")
         self._last_frame = result.frame
-        keep = np.flatnonzero(result.reported())
-        keep = keep[np.argsort(result.track_ids[keep], kind="stable")]
+        reported = np.flatnonzero(result.reported())
+        order = np.argsort(result.track_ids[reported], kind="stable")
+        keep = reported[order]
         status = np.asarray(result.status)[keep]
         if np.any((status != int(TrackStatus.CONFIRMED)) & (status != int(TrackStatus.COASTING))):
             raise ValueError(f"unknown track status values {np.unique(status).tolist()}")
@@ -243,7 +244,10 @@ class TracksWriter:
         if self.origin is not None:
             from swarmtrack.geodesy import enu_to_geodetic
 
-            cols += enu_to_geodetic(states[:, :3], self.origin).T.tolist()
+            # converted in the tracker's row order, then sorted: the points a stream's message builder
+            # converts too (a repeat enu_to_geodetic remembers); the conversion is per point
+            geo = enu_to_geodetic(np.asarray(result.states)[reported, :3], self.origin)[order]
+            cols += geo.T.tolist()
         self._write(format_rows(self._row_format, cols))
         self.rows_written += n
 

@@ -228,3 +228,56 @@ def _status_octet(data: bytes, encoder) -> np.ndarray:
         out.append(np.frombuffer(data[3:n], encoder._dtype)["status"][:, 1])
         data = data[n:]
     return np.concatenate(out)
+
+
+def test_tracks_csv_converts_the_stream_messages_points_once_and_writes_the_same_text(tmp_path, monkeypatch):
+    """tracks.csv's lat/lon/alt come from the conversion the message builder made (the same points,
+    in the tracker's order, then sorted by id): one pymap3d call per frame for both, same text."""
+    pymap3d = pytest.importorskip("pymap3d")
+    import swarmtrack.geodesy as geodesy
+    from swarmtrack.io import TracksWriter
+    from swarmtrack.io.tracks import FMT_DEGREE, FMT_METRE
+
+    frames, results, rig, config = _results()
+    results = [_reversed_rows(r) for r in results]  # the tracker's rows not in id order
+    builder = MessageBuilder(rig, config=config, origin=ORIGIN)
+    path = tmp_path / "tracks.csv"
+    writer = TracksWriter(path, origin=ORIGIN)
+    calls = []
+    real = geodesy._pymap3d
+    monkeypatch.setattr(geodesy, "_pymap3d", lambda: calls.append(1) or real())
+    alone = MessageBuilder(rig, config=config, origin=ORIGIN)
+    geodesy._RECENT.clear()
+    for r in results:
+        alone.build(r)
+    builder_alone = len(calls)
+    calls.clear()
+    geodesy._RECENT.clear()
+    expected = []
+    for r in results:
+        builder.build(r)
+        writer.write_frame(r)
+        keep = np.flatnonzero(r.reported())
+        keep = keep[np.argsort(r.track_ids[keep], kind="stable")]
+        p = r.states[keep, :3]
+        lat, lon, alt = pymap3d.enu2geodetic(p[:, 0], p[:, 1], p[:, 2], ORIGIN.lat_deg, ORIGIN.lon_deg, ORIGIN.alt_m)
+        fmt = f"{FMT_DEGREE},{FMT_DEGREE},{FMT_METRE}"
+        expected += [fmt % (a, b, c) for a, b, c in zip(np.atleast_1d(lat), np.atleast_1d(lon), np.atleast_1d(alt))]
+    writer.close()
+    assert len(calls) == builder_alone > 100  # tracks.csv adds no conversion
+    rows = path.read_text().splitlines()[1:]
+    assert len(rows) == len(expected) > 100
+    assert [",".join(row.split(",")[-3:]) for row in rows] == expected
+
+
+def _reversed_rows(result):
+    """``result`` with its tracks' rows in reverse order (every per-track array)."""
+    import dataclasses
+
+    n = result.track_ids.size
+    changes = {
+        f.name: getattr(result, f.name)[::-1].copy()
+        for f in dataclasses.fields(result)
+        if isinstance(getattr(result, f.name), np.ndarray) and getattr(result, f.name).shape[:1] == (n,)
+    }
+    return dataclasses.replace(result, **changes)
