@@ -17,7 +17,7 @@ from tracker.context import Role, TrackerContext
 from tracker.motion import cv_process_noise
 from tracker.prediction import turning_means
 from tracker.small_arrays import any_true, true_indices
-from tracker.state import TrackerState, one_view_span, seen_span
+from tracker.state import TrackerState, seen_span
 from tracker.track_table import COASTING, TENTATIVE
 
 
@@ -139,7 +139,7 @@ class Reacquirer(Role):
         return {int(rows[a]): int(tr.ids[coasting[b]]) for a, b in zip(mr, mc)}, coasting[mc]
 
     def take_over_one_view(
-        self, rows: np.ndarray, taken: np.ndarray, seen_before: np.ndarray | None = None
+        self, rows: np.ndarray, taken: np.ndarray, seen_before: np.ndarray
     ) -> tuple[dict[int, int], np.ndarray]:
         """Hand the ID of a confirmed track that one camera alone has followed for a while to a
         newly confirmed multi-view track on that camera's ray.
@@ -155,7 +155,7 @@ class Reacquirer(Role):
         the old one is removed.
 
         The one-view span is counted up to this frame (``seen_before``, (N, V) each camera's
-        last update before it, when given): the returning camera's first detection, taken by
+        last update before it): the returning camera's first detection, taken by
         the old track through its wide gate as a bearing alone, leaves its range as stale as
         before, yet it would make the track look seen by two cameras."""
         tr = self._st.tracks
@@ -163,11 +163,8 @@ class Reacquirer(Role):
             return {}, np.zeros(0, np.int64)
         views = tr.last_views
         assert self._st.time is not None  # set by the frame's clock before any role runs
-        if seen_before is None:
-            span = one_view_span(tr, self._st.time)
-        else:
-            assert seen_before.shape[0] == len(tr)  # the rows of the table as it stands
-            span = seen_span(seen_before, self._st.time)
+        assert seen_before.shape[0] == len(tr)  # the rows of the table as it stands
+        span = seen_span(seen_before, self._st.time)
         old = (
             (tr.status != TENTATIVE)
             & (views != 0)
